@@ -3,6 +3,7 @@
 
 pub mod directions;
 pub mod env;
+pub mod expert;
 pub mod error;
 pub mod ik;
 pub mod osc;
