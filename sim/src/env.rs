@@ -416,6 +416,20 @@ impl Env {
         touch[0] && touch[1]
     }
 
+    /// Puts the object at `pose` at rest (for tests and tools; the episode goes on from there).
+    pub fn set_object_pose(&mut self, pose: &Pose) {
+        let idx = self.world.idx.clone();
+        let (m, d) = self.raw();
+        // SAFETY: valid model/data pair; the free joint's 7 qpos and 6 qvel are in range.
+        unsafe {
+            let qpos = raw::view_mut((*d).qpos, (*m).nq as usize, 1);
+            let a = pose.to_array();
+            qpos[idx.object_qpos..idx.object_qpos + 7].copy_from_slice(&a);
+            raw::view_mut((*d).qvel, (*m).nv as usize, 1)[idx.object_dof..idx.object_dof + 6].fill(0.0);
+            mj_forward(m, d);
+        }
+    }
+
     /// Contacts that involve the robot (any geom on a body other than the world and the object).
     pub fn robot_contacts(&self) -> usize {
         let geom_body = self.world.model().geom_bodyid();

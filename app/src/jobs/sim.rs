@@ -15,6 +15,8 @@ pub enum SimPolicy {
     Zero,
     /// Uniform random actions in [-1, 1] (seeded).
     Random,
+    /// The scripted expert for the scene's optimal plan.
+    Expert,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -84,6 +86,8 @@ pub fn run(cfg: &SimConfig, progress: &dyn Progress) -> anyhow::Result<SimReport
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5EED);
     let mut ret = 0.0;
     let mut episode = None;
+    let plan = env.plan.clone();
+    let mut expert = dexdiff_sim::expert::for_plan(&env, &plan, dexdiff_sim::expert::NoiseConfig::NONE, cfg.seed);
     progress.start("sim", steps as u64);
     for _ in 0..steps {
         if progress.cancelled() {
@@ -92,6 +96,7 @@ pub fn run(cfg: &SimConfig, progress: &dyn Progress) -> anyhow::Result<SimReport
         let a: [f64; 6] = match cfg.policy {
             SimPolicy::Zero => [0.0; 6],
             SimPolicy::Random => std::array::from_fn(|_| rng.gen_range(-1.0..1.0)),
+            SimPolicy::Expert => expert.act(&env),
         };
         let r = env.step(&a)?;
         ret += r.reward;
