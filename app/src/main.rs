@@ -50,11 +50,52 @@ enum Job {
         #[arg(long)]
         robot: Option<PathBuf>,
     },
+    /// The scripted expert's success rate and mean distance error over many seeds.
+    Expert {
+        #[arg(long, default_value = "basic")]
+        scenario: String,
+        #[arg(long, default_value_t = 200)]
+        seeds: usize,
+        #[arg(long, default_value_t = 0)]
+        first_seed: u64,
+        /// A plan tuple such as "left<book, wall>" (default: the scene's optimal plan).
+        #[arg(long)]
+        plan: Option<String>,
+        #[arg(long, default_value_t = jobs::default_threads())]
+        threads: usize,
+    },
+    /// Collect a mixed-quality demonstration dataset (LeRobot v3.0 layout).
+    Collect {
+        #[arg(long, default_value = "basic")]
+        scenario: String,
+        #[arg(long, default_value_t = 400)]
+        episodes: usize,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = jobs::default_threads())]
+        threads: usize,
+        /// Also store camera images: CAMERA:SIZE, e.g. front:96.
+        #[arg(long)]
+        images: Option<String>,
+    },
+    /// Datasets.
+    Dataset {
+        #[command(subcommand)]
+        what: DatasetWhat,
+    },
     /// Benchmarks that print a table.
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
     },
+}
+
+#[derive(Subcommand, Debug)]
+enum DatasetWhat {
+    /// Episodes, frames, success rate, strategies and per-feature stats.
+    Inspect { root: PathBuf },
 }
 
 #[derive(Subcommand, Debug)]
@@ -88,6 +129,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         anyhow::bail!("jobs run with --headless (the GUI is not built yet): studio --headless {}", job_name(&job));
     }
     let cancel = Arc::new(AtomicBool::new(false));
+    {
+        let c = cancel.clone();
+        // Ctrl-C asks the running job to stop; a second one ends the process.
+        let _ = ctrlc::set_handler(move || {
+            if c.swap(true, std::sync::atomic::Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+            eprintln!("\ncancelling (Ctrl-C again to quit now)...");
+        });
+    }
     let progress: Box<dyn Progress> = if cli.json { Box::new(Silent) } else { Box::new(TerminalProgress::new(cancel)) };
     match job {
         Job::Scenes => {
@@ -111,6 +162,41 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", report.summary());
             }
         }
+        Job::Expert { scenario, seeds, first_seed, plan, threads } => {
+            let r = jobs::expert::run(&scenario, plan.as_deref(), seeds, first_seed, threads, progress.as_ref())?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!("{}", r.summary());
+                for (phase, seeds) in &r.failures {
+                    println!("  failed in {phase}: seeds {seeds:?}");
+                }
+            }
+        }
+        Job::Collect { scenario, episodes, out, seed, threads, images } => {
+            let images = match images {
+                None => None,
+                Some(s) => {
+                    let (cam, size) = s.split_once(':').ok_or_else(|| anyhow::anyhow!("--images takes CAMERA:SIZE, e.g. front:96"))?;
+                    Some((cam.to_string(), size.parse().map_err(|_| anyhow::anyhow!("--images: '{size}' is not a size in pixels"))?))
+                }
+            };
+            let cfg = jobs::collect::CollectConfig { scenario, episodes, out, seed, threads, images };
+            let r = jobs::collect::run(&cfg, progress.as_ref())?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!("{}", r.summary());
+            }
+        }
+        Job::Dataset { what: DatasetWhat::Inspect { root } } => {
+            let r = jobs::dataset::inspect(&root)?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                jobs::dataset::print(&r);
+            }
+        }
         Job::Bench { what: BenchWhat::Sim { scenario, actions, frames } } => {
             let b = jobs::bench::sim(&scenario, actions, frames)?;
             if cli.json {
@@ -127,6 +213,9 @@ fn job_name(job: &Job) -> &'static str {
     match job {
         Job::Scenes => "scenes",
         Job::Sim { .. } => "sim",
+        Job::Expert { .. } => "expert",
+        Job::Collect { .. } => "collect",
+        Job::Dataset { .. } => "dataset inspect",
         Job::Bench { .. } => "bench sim",
     }
 }

@@ -301,6 +301,9 @@ pub struct ScenarioSpec {
     pub timestep: f64,
     /// The strategy the paper finds optimal here, as `direction<structure>` parts of a tuple.
     pub optimal: OptimalPlan,
+    /// Other strategies that work here (demonstrated too, so the data is multimodal).
+    #[serde(default)]
+    pub alternatives: Vec<OptimalPlan>,
     #[serde(default)]
     pub physics: Physics,
     pub table: Table,

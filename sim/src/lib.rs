@@ -1,6 +1,7 @@
 //! MuJoCo worlds built from scenario specs: the Panda under operational-space control,
 //! the DexDiff tasks and their metrics, cameras and rendering.
 
+pub mod collect;
 pub mod directions;
 pub mod env;
 pub mod expert;

@@ -2,6 +2,9 @@
 //! CLI and, later, the GUI's worker threads.
 
 pub mod bench;
+pub mod collect;
+pub mod dataset;
+pub mod expert;
 pub mod scenes;
 pub mod sim;
 
@@ -65,4 +68,80 @@ impl Progress for TerminalProgress {
     fn cancelled(&self) -> bool {
         self.cancel.load(Ordering::Relaxed)
     }
+}
+
+/// Runs `work(state, i)` for i in 0..n on `threads` workers, each with its own state from
+/// `init` (an Env, a renderer). Results come back in index order, so the output does not
+/// depend on the thread count. Stops early (Err) when the progress sink is cancelled.
+pub fn parallel_map<S, T, E>(
+    n: usize,
+    threads: usize,
+    progress: &dyn Progress,
+    init: impl Fn() -> Result<S, E> + Sync,
+    work: impl Fn(&mut S, usize) -> Result<T, E> + Sync,
+) -> anyhow::Result<Vec<T>>
+where
+    T: Send,
+    E: std::fmt::Display + Send,
+{
+    use std::sync::atomic::AtomicUsize;
+    let next = AtomicUsize::new(0);
+    let threads = threads.max(1).min(n.max(1));
+    let (tx, rx) = std::sync::mpsc::channel::<(usize, Result<T, String>)>();
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            let tx = tx.clone();
+            let (next, init, work) = (&next, &init, &work);
+            scope.spawn(move || {
+                let mut state = match init() {
+                    Ok(s) => s,
+                    Err(e) => {
+                        let _ = tx.send((usize::MAX, Err(e.to_string())));
+                        return;
+                    }
+                };
+                loop {
+                    if progress.cancelled() {
+                        return;
+                    }
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= n {
+                        return;
+                    }
+                    let r = work(&mut state, i).map_err(|e| e.to_string());
+                    let failed = r.is_err();
+                    let _ = tx.send((i, r));
+                    if failed {
+                        return;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        let mut out: Vec<Option<T>> = (0..n).map(|_| None).collect();
+        let mut first_err = None;
+        for (i, r) in rx {
+            match r {
+                Ok(v) => {
+                    out[i] = Some(v);
+                    progress.advance(1);
+                }
+                Err(e) => {
+                    first_err.get_or_insert(if i == usize::MAX { e } else { format!("item {i}: {e}") });
+                }
+            }
+        }
+        if let Some(e) = first_err {
+            anyhow::bail!(e);
+        }
+        if progress.cancelled() {
+            anyhow::bail!("cancelled");
+        }
+        Ok(out.into_iter().map(|v| v.expect("every item ran")).collect())
+    })
+}
+
+/// Threads to use by default: the machine's cores.
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }

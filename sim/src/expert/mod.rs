@@ -113,11 +113,23 @@ pub struct Rollout {
 
 /// Runs the expert for `plan` through a whole episode of `seed`.
 pub fn rollout(env: &mut Env, plan: &PlanTuple, noise: NoiseConfig, seed: u64) -> Result<Rollout, crate::SimError> {
+    rollout_with(env, plan, noise, seed, |_| Ok(()))
+}
+
+/// As [`rollout`], calling `before_step` on the state each action is chosen from (to render it).
+pub fn rollout_with(
+    env: &mut Env,
+    plan: &PlanTuple,
+    noise: NoiseConfig,
+    seed: u64,
+    mut before_step: impl FnMut(&mut Env) -> Result<(), crate::SimError>,
+) -> Result<Rollout, crate::SimError> {
     let mut obs = env.reset_with_plan(seed, plan.clone())?;
     let mut expert = for_plan(env, plan, noise, seed);
     let mut transitions = Vec::with_capacity(env.spec().horizon);
     let mut active = 0;
     loop {
+        before_step(env)?;
         let phase = expert.phase();
         let a = expert.act(env);
         if expert.phase() != "approach" || phase != "approach" {
