@@ -221,14 +221,26 @@ pub fn partial_dir(root: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
+/// Marks the start of a collection: `root.partial/` with the marker and the job's config.
+/// Until [`write_dataset`] renames it into place, `root` does not look like a dataset.
+pub fn begin_dataset(root: &Path, config: &serde_json::Value) -> Result<(), DatasetError> {
+    let tmp = partial_dir(root);
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    std::fs::write(tmp.join(PARTIAL_MARKER), "collection in progress; an interrupted one is never complete\n").map_err(|e| io(&tmp, e))?;
+    std::fs::write(tmp.join("config.json"), serde_json::to_string_pretty(config).unwrap()).map_err(|e| io(&tmp, e))?;
+    Ok(())
+}
+
 /// Writes a whole dataset atomically: into `root.partial/`, then renamed to `root`
 /// (replacing an older dataset there). `config` (the job's config) is saved beside it.
 pub fn write_dataset(root: &Path, scene: &str, fps: f64, image: Option<(&str, usize)>, episodes: &[EpisodeRecord], config: &serde_json::Value) -> Result<DatasetInfo, DatasetError> {
     let tmp = partial_dir(root);
-    if !tmp.exists() {
-        std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    if !tmp.join(PARTIAL_MARKER).exists() {
+        begin_dataset(root, config)?;
     }
-    std::fs::write(tmp.join(PARTIAL_MARKER), "writing\n").map_err(|e| io(&tmp, e))?;
 
     // Tasks: one per distinct strategy, in order of first appearance.
     let mut tasks: Vec<String> = Vec::new();
@@ -408,7 +420,6 @@ pub fn write_dataset(root: &Path, scene: &str, fps: f64, image: Option<(&str, us
         image_camera: image.map(|i| i.0.to_string()),
         image_size: image.map(|i| i.1),
     };
-    std::fs::write(tmp.join("config.json"), serde_json::to_string_pretty(config).unwrap()).map_err(|e| io(&tmp, e))?;
     // info.json last: its presence (with the marker gone) is what makes a dataset complete.
     json(&tmp.join("meta/info.json"), &info)?;
     std::fs::remove_file(tmp.join(PARTIAL_MARKER)).map_err(|e| io(&tmp, e))?;
@@ -584,4 +595,104 @@ pub struct Window {
     pub t: usize,
     pub obs_frames: Vec<usize>,
     pub act_frames: Vec<usize>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(index: usize, len: usize, success: bool, strategy: &str) -> EpisodeRecord {
+        let f = |i: usize, k: usize| (index * 1000 + i * 10 + k) as f32 * 0.001;
+        EpisodeRecord {
+            meta: EpisodeMeta {
+                episode_index: index,
+                scene: "basic".into(),
+                seed: 42 + index as u64,
+                strategy: strategy.into(),
+                noise_std: 0.1 * index as f64,
+                mistake: if success { "none".into() } else { "short_push".into() },
+                success,
+                distance_error: 0.5 * index as f64,
+                episode_return: if success { 9.0 } else { -11.0 },
+                lift_height: if success { 0.14 } else { 0.0 },
+                length: len,
+                from_index: 0,
+            },
+            states: (0..len).map(|i| std::array::from_fn(|k| f(i, k))).collect(),
+            goals: (0..len).map(|i| std::array::from_fn(|k| f(i, k + 100))).collect(),
+            actions: (0..len).map(|i| std::array::from_fn(|k| f(i, k) - 0.5)).collect(),
+            rewards: (0..len).map(|i| if i + 1 == len { if success { 10.0 } else { -10.0 } } else { -0.1 }).collect(),
+            dones: (0..len).map(|i| i + 1 == len).collect(),
+            images: None,
+        }
+    }
+
+    fn tmp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("dexdiff-ds-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn a_written_dataset_reads_back_with_the_same_numbers() {
+        let root = tmp("roundtrip");
+        let eps = vec![episode(0, 5, true, "right<book, edge>"), episode(1, 3, false, "left<book, wall>"), episode(2, 4, true, "right<book, edge>")];
+        let info = write_dataset(&root, "basic", 2.0, None, &eps, &serde_json::json!({"seed": 1})).unwrap();
+        assert_eq!((info.total_episodes, info.total_frames, info.total_tasks), (3, 12, 2));
+        let ds = Dataset::open(&root).unwrap();
+        assert_eq!(ds.tasks, vec!["right<book, edge>", "left<book, wall>"]);
+        let mut frame = 0;
+        for (e, m) in eps.iter().zip(&ds.episodes) {
+            assert_eq!(m.from_index, frame);
+            let mut expected = e.meta.clone();
+            expected.from_index = frame;
+            assert_eq!(*m, expected);
+            let rtg = e.returns_to_go();
+            for i in 0..e.states.len() {
+                assert_eq!(ds.state(frame + i), &e.states[i]);
+                assert_eq!(ds.action(frame + i), &e.actions[i]);
+                assert_eq!(ds.rtg[frame + i], rtg[i]);
+                assert_eq!(ds.rewards[frame + i], e.rewards[i]);
+            }
+            frame += e.states.len();
+        }
+        // Return-to-go is the undiscounted sum of the rewards still to come.
+        assert!((ds.rtg[0] - (10.0 - 0.4)).abs() < 1e-5);
+        assert!(root.join("config.json").exists() && !partial_dir(&root).exists());
+        assert_eq!(ds.episodes_with(Some("left<book, wall>")).len(), 1);
+        assert!((ds.success_rate() - 2.0 / 3.0).abs() < 1e-12);
+        let s = &ds.stats["action"];
+        assert_eq!(s.count, 12);
+    }
+
+    #[test]
+    fn windows_are_edge_padded_and_filtered_by_strategy() {
+        let root = tmp("windows");
+        let eps = vec![episode(0, 4, true, "a<x, edge>"), episode(1, 3, true, "b<x, wall>")];
+        write_dataset(&root, "basic", 2.0, None, &eps, &serde_json::json!({})).unwrap();
+        let ds = Dataset::open(&root).unwrap();
+        let w = ds.windows(2, 4, Some("b<x, wall>"));
+        assert_eq!(w.len(), 3);
+        // Episode 1 spans frames 4..7: the first window repeats its first frame, the last
+        // repeats its last frame.
+        assert_eq!(w[0].obs_frames, vec![4, 4]);
+        assert_eq!(w[0].act_frames, vec![4, 4, 5, 6]);
+        assert_eq!(w[2].obs_frames, vec![5, 6]);
+        assert_eq!(w[2].act_frames, vec![5, 6, 6, 6]);
+        assert_eq!(ds.windows(2, 4, None).len(), 7);
+    }
+
+    #[test]
+    fn an_interrupted_collection_is_refused() {
+        let root = tmp("partial");
+        begin_dataset(&root, &serde_json::json!({})).unwrap();
+        let e = Dataset::open(&root).unwrap_err();
+        assert!(matches!(e, DatasetError::Partial { .. }), "{e}");
+        assert!(e.to_string().contains("incomplete"));
+        // Finishing it makes it whole.
+        write_dataset(&root, "basic", 2.0, None, &[episode(0, 2, true, "a<x, edge>")], &serde_json::json!({})).unwrap();
+        assert_eq!(Dataset::open(&root).unwrap().frames(), 2);
+        let e = Dataset::open(&tmp("nothing-here")).unwrap_err();
+        assert!(matches!(e, DatasetError::Missing { .. }));
+    }
 }

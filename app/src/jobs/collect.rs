@@ -1,7 +1,7 @@
 //! `collect`: a scene's mixed-quality demonstration dataset (LeRobot v3.0 layout).
 
 use super::{parallel_map, Progress};
-use dexdiff_core::dataset::{write_dataset, EpisodeRecord};
+use dexdiff_core::dataset::{begin_dataset, write_dataset, EpisodeRecord};
 use dexdiff_sim::collect::{collect_episode, episode_plan};
 use dexdiff_sim::render::Renderer;
 use dexdiff_sim::{scenarios, Env, EnvConfig, RobotSource};
@@ -53,6 +53,7 @@ impl CollectReport {
 pub fn run(cfg: &CollectConfig, progress: &dyn Progress) -> anyhow::Result<CollectReport> {
     let spec = scenarios::load(&cfg.scenario)?;
     let t0 = std::time::Instant::now();
+    begin_dataset(&cfg.out, &serde_json::to_value(cfg)?)?;
     progress.start("collect", cfg.episodes as u64);
     let records: Vec<EpisodeRecord> = parallel_map(
         cfg.episodes,

@@ -15,7 +15,6 @@ use std::sync::Arc;
 pub trait Progress: Send + Sync {
     fn start(&self, _what: &str, _total: u64) {}
     fn advance(&self, _n: u64) {}
-    fn message(&self, _msg: &str) {}
     fn finish(&self) {}
     fn cancelled(&self) -> bool {
         false
@@ -52,12 +51,6 @@ impl Progress for TerminalProgress {
     fn advance(&self, n: u64) {
         if let Some(b) = &*self.bar.lock().unwrap() {
             b.inc(n);
-        }
-    }
-    fn message(&self, msg: &str) {
-        match &*self.bar.lock().unwrap() {
-            Some(b) => b.println(msg),
-            None => eprintln!("{msg}"),
         }
     }
     fn finish(&self) {
