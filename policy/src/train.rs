@@ -1,0 +1,224 @@
+//! The training loop shared by all five methods: seeded init, AdamW with decay and no-decay
+//! groups, warm-up plus cosine learning rate, gradient clipping, EMA weights, a loss log,
+//! checkpoints and resume.
+
+use crate::checkpoint::{self, CheckpointMeta};
+use crate::config::{Method, PolicyConfig};
+use crate::data::{randn, Normalizer, Prepared, Trajectories};
+use crate::models::{device, Net};
+use crate::nn::Ctx;
+use crate::schedule::NoiseSchedule;
+use candle_core::{DType, Device, Result, Tensor, Var};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::io::Write;
+use std::path::Path;
+
+/// Variables in a stable (name) order.
+pub fn sorted_vars(vm: &VarMap) -> Vec<(String, Var)> {
+    let mut v: Vec<(String, Var)> = vm.data().lock().unwrap().iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+fn is_embedding(name: &str) -> bool {
+    name.ends_with("pos_emb") || name.contains("embed_timestep")
+}
+
+/// Deterministic initialization from the run's seed: Diffusion Policy's N(0, 0.02) for the
+/// transformer family, PyTorch's default U(±1/√fan_in) for the others; norms at 1 and 0.
+pub fn init_weights(vm: &VarMap, method: Method, seed: u64) -> Result<()> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1417);
+    for (name, var) in sorted_vars(vm) {
+        let shape = var.shape().clone();
+        let dims = shape.dims().to_vec();
+        let n = shape.elem_count();
+        let values: Vec<f32> = if dims.len() == 1 {
+            if name.ends_with("weight") { vec![1.0; n] } else { vec![0.0; n] }
+        } else if is_embedding(&name) || matches!(method, Method::Gcad | Method::Dpt | Method::Dt) {
+            randn(&mut rng, n).into_iter().map(|v| v * 0.02).collect()
+        } else {
+            let fan_in: usize = dims[1..].iter().product();
+            let b = 1.0 / (fan_in as f64).sqrt();
+            (0..n).map(|_| rng.gen_range(-b..b) as f32).collect()
+        };
+        var.set(&Tensor::from_vec(values, shape, var.device())?)?;
+    }
+    Ok(())
+}
+
+/// The network's parameters: a VarMap and the net built on it.
+pub fn build(cfg: &PolicyConfig, dev: &Device) -> Result<(VarMap, Net)> {
+    let vm = VarMap::new();
+    let net = Net::new(cfg, VarBuilder::from_varmap(&vm, DType::F32, dev))?;
+    Ok((vm, net))
+}
+
+/// One batch's loss for the method.
+pub fn batch_loss(cfg: &PolicyConfig, net: &Net, sched: &NoiseSchedule, data: &Prepared, rng: &mut ChaCha8Rng, ctx: &Ctx, dev: &Device) -> Result<Tensor> {
+    let b = cfg.train.batch_size;
+    match cfg.method {
+        Method::Gcad | Method::Dpt | Method::Dpc => {
+            let (obs, act, rtg) = data.window_batch(rng, b, cfg.obs_horizon, cfg.pred_horizon, dev)?;
+            let ks: Vec<usize> = (0..b).map(|_| rng.gen_range(0..sched.steps())).collect();
+            let (ca, cb): (Vec<f32>, Vec<f32>) = ks.iter().map(|&k| { let (a, c) = sched.coefficients(k); (a as f32, c as f32) }).unzip();
+            let eps = Tensor::from_vec(randn(rng, act.elem_count()), act.shape(), dev)?;
+            let ca = Tensor::from_vec(ca, (b, 1, 1), dev)?;
+            let cb = Tensor::from_vec(cb, (b, 1, 1), dev)?;
+            let noisy = (act.broadcast_mul(&ca)? + eps.broadcast_mul(&cb)?)?;
+            let kf: Vec<f32> = ks.iter().map(|&k| k as f32).collect();
+            let pred = net.denoise(&noisy, &kf, &obs, if cfg.method == Method::Gcad { Some(&rtg) } else { None }, ctx)?;
+            (pred - eps)?.sqr()?.mean_all()
+        }
+        Method::Bc => {
+            let (obs, act, _) = data.window_batch(rng, b, cfg.obs_horizon, cfg.pred_horizon, dev)?;
+            let Net::Mlp(m) = net else { candle_core::bail!("BC needs the MLP") };
+            (m.forward(&obs)? - act)?.sqr()?.mean_all()
+        }
+        Method::Dt => {
+            let (rtg, s, a, ts, valid) = data.context_batch(rng, b, cfg.net.context, dev)?;
+            let Net::Dt(dt) = net else { candle_core::bail!("DT needs the Decision Transformer") };
+            let pred = dt.forward(&rtg, &s, &a, &ts, &valid, ctx)?;
+            let m: Vec<f32> = valid.iter().flatten().map(|&v| v as u8 as f32).collect();
+            let count = m.iter().sum::<f32>().max(1.0) * cfg.action_dim as f32;
+            let mask = Tensor::from_vec(m, (b, cfg.net.context, 1), dev)?;
+            (pred - a)?.sqr()?.broadcast_mul(&mask)?.sum_all()? / count as f64
+        }
+    }
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TrainReport {
+    pub method: Method,
+    pub steps: usize,
+    pub start_step: usize,
+    pub final_loss: f64,
+    pub wall_time_s: f64,
+    pub samples_per_s: f64,
+    pub parameters: usize,
+    pub episodes: usize,
+    pub frames: usize,
+    pub target_return: f64,
+    pub checkpoint: String,
+}
+
+fn lr_at(cfg: &PolicyConfig, step: usize) -> f64 {
+    let t = &cfg.train;
+    if step < t.warmup_steps {
+        return t.lr * (step + 1) as f64 / t.warmup_steps as f64;
+    }
+    let p = (step - t.warmup_steps) as f64 / (t.steps.saturating_sub(t.warmup_steps)).max(1) as f64;
+    t.lr * 0.5 * (1.0 + (std::f64::consts::PI * p.min(1.0)).cos())
+}
+
+fn ema_decay(cfg: &PolicyConfig, step: usize) -> f64 {
+    if step == 0 {
+        return 0.0;
+    }
+    (1.0 - (1.0 + step as f64).powf(-cfg.train.ema_power)).clamp(0.0, cfg.train.ema_max)
+}
+
+/// Trains `cfg.method` on `data` into the run directory `out`; `on_step(step, loss)`
+/// returns false to stop early (the last state is still saved). With `resume`, training
+/// continues from that checkpoint's raw weights, EMA and step (AdamW moments restart).
+pub fn train(cfg: &PolicyConfig, data: &Trajectories, out: &Path, resume: Option<&Path>, mut on_step: impl FnMut(usize, f64) -> bool) -> anyhow::Result<TrainReport> {
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    if data.episodes.is_empty() {
+        anyhow::bail!("no episodes to train on");
+    }
+    if data.obs_dim != cfg.obs_dim || data.action_dim != cfg.action_dim {
+        anyhow::bail!("data has obs/action dims {}/{}, the config {}/{}", data.obs_dim, data.action_dim, cfg.obs_dim, cfg.action_dim);
+    }
+    std::fs::create_dir_all(out)?;
+    std::fs::write(out.join("config.json"), serde_json::to_string_pretty(cfg)?)?;
+    let dev = device();
+    let (vm, net) = build(cfg, &dev)?;
+    init_weights(&vm, cfg.method, cfg.seed)?;
+    let vars = sorted_vars(&vm);
+    let norm = Normalizer::fit(data);
+    let mut start = 0;
+    let mut ema: Vec<Tensor> = vars.iter().map(|(_, v)| v.as_tensor().copy()).collect::<Result<_>>()?;
+    if let Some(dir) = resume {
+        let state = checkpoint::load_training_state(dir, cfg, &vars, &dev)?;
+        start = state.step;
+        ema = state.ema;
+    }
+    let data_prep = Prepared::new(data, &norm);
+    let sched = NoiseSchedule::squared_cosine(cfg.diffusion_steps);
+    let (decay, no_decay): (Vec<_>, Vec<_>) = vars.iter().partition(|(n, v)| v.rank() >= 2 && !is_embedding(n));
+    let params = |wd: f64| ParamsAdamW { lr: cfg.train.lr, beta1: cfg.train.beta1, beta2: cfg.train.beta2, eps: 1e-8, weight_decay: wd };
+    let mut opt_decay = AdamW::new(decay.iter().map(|(_, v)| v.clone()).collect(), params(cfg.train.weight_decay))?;
+    let mut opt_plain = AdamW::new(no_decay.iter().map(|(_, v)| v.clone()).collect(), params(0.0))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_add(start as u64 * 7919));
+    let ctx = Ctx::train(cfg.seed ^ start as u64);
+    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(out.join("loss.csv"))?;
+    if start == 0 {
+        writeln!(log, "step,loss,lr")?;
+    }
+    let target_return = data.target_return();
+    let t0 = std::time::Instant::now();
+    let mut last_loss = f64::NAN;
+    let mut step = start;
+    let save = |step: usize, loss: f64, ema: &[Tensor]| -> anyhow::Result<()> {
+        let meta = CheckpointMeta { step, loss, target_return, episodes: data.episodes.len(), frames: data.frames() };
+        checkpoint::save(&out.join("checkpoint"), cfg, &norm, &meta, &vars, ema)?;
+        Ok(())
+    };
+    while step < cfg.train.steps {
+        let lr = lr_at(cfg, step);
+        opt_decay.set_learning_rate(lr);
+        opt_plain.set_learning_rate(lr);
+        let loss = batch_loss(cfg, &net, &sched, &data_prep, &mut rng, &ctx, &dev)?;
+        let mut grads = loss.backward()?;
+        // Global-norm gradient clipping (candle's optimizers have none).
+        let mut sq = 0.0f64;
+        for (_, v) in &vars {
+            if let Some(g) = grads.get(v.as_tensor()) {
+                sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+            }
+        }
+        let norm_g = sq.sqrt();
+        if norm_g > cfg.train.grad_clip {
+            let s = cfg.train.grad_clip / (norm_g + 1e-6);
+            for (_, v) in &vars {
+                if let Some(g) = grads.remove(v.as_tensor()) {
+                    grads.insert(v.as_tensor(), (g * s)?);
+                }
+            }
+        }
+        opt_decay.step(&grads)?;
+        opt_plain.step(&grads)?;
+        let d = ema_decay(cfg, step);
+        for (e, (_, v)) in ema.iter_mut().zip(&vars) {
+            *e = ((&*e * d)? + (v.as_tensor() * (1.0 - d))?)?;
+        }
+        last_loss = loss.to_scalar::<f32>()? as f64;
+        step += 1;
+        if step % 50 == 0 || step == cfg.train.steps {
+            writeln!(log, "{step},{last_loss:.6},{lr:.3e}")?;
+        }
+        if cfg.train.checkpoint_every > 0 && step % cfg.train.checkpoint_every == 0 && step < cfg.train.steps {
+            save(step, last_loss, &ema)?;
+        }
+        if !on_step(step, last_loss) {
+            break;
+        }
+    }
+    save(step, last_loss, &ema)?;
+    let wall = t0.elapsed().as_secs_f64();
+    let parameters = vars.iter().map(|(_, v)| v.elem_count()).sum();
+    Ok(TrainReport {
+        method: cfg.method,
+        steps: step,
+        start_step: start,
+        final_loss: last_loss,
+        wall_time_s: wall,
+        samples_per_s: ((step - start) * cfg.train.batch_size) as f64 / wall.max(1e-9),
+        parameters,
+        episodes: data.episodes.len(),
+        frames: data.frames(),
+        target_return,
+        checkpoint: out.join("checkpoint").display().to_string(),
+    })
+}
