@@ -80,6 +80,48 @@ enum Job {
         #[arg(long)]
         images: Option<String>,
     },
+    /// Train a policy on a dataset.
+    Train {
+        #[arg(long, value_parser = parse_method)]
+        method: dexdiff_policy::Method,
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value = "cpu")]
+        preset: String,
+        #[arg(long)]
+        steps: Option<usize>,
+        #[arg(long)]
+        batch_size: Option<usize>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Only episodes of this strategy tuple, e.g. "right<book, edge>".
+        #[arg(long)]
+        strategy: Option<String>,
+        /// Continue from OUT/checkpoint if it exists.
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Closed-loop evaluation of a policy checkpoint in a scene.
+    Eval {
+        #[arg(long, default_value = "basic")]
+        scenario: String,
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long, default_value_t = 35)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// The plan tuple to execute (default: the scene's optimal plan).
+        #[arg(long)]
+        plan: Option<String>,
+        /// i/n: run every n-th episode starting at i.
+        #[arg(long, default_value = "0/1")]
+        shard: String,
+        #[arg(long, default_value_t = jobs::default_threads())]
+        threads: usize,
+    },
     /// Datasets.
     Dataset {
         #[command(subcommand)]
@@ -100,6 +142,17 @@ enum DatasetWhat {
 
 #[derive(Subcommand, Debug)]
 enum BenchWhat {
+    /// Inference latency per action chunk and training samples/s.
+    Policy {
+        #[arg(long, value_parser = parse_method, default_value = "gcad")]
+        method: dexdiff_policy::Method,
+        #[arg(long, default_value = "cpu")]
+        preset: String,
+        #[arg(long, default_value_t = 50)]
+        reps: usize,
+        #[arg(long, default_value_t = 40)]
+        train_steps: usize,
+    },
     /// Env steps/s, OSC cost against a bare mj_step, render frames/s.
     Sim {
         #[arg(long, default_value = "basic")]
@@ -109,6 +162,10 @@ enum BenchWhat {
         #[arg(long, default_value_t = 300)]
         frames: usize,
     },
+}
+
+fn parse_method(s: &str) -> Result<dexdiff_policy::Method, String> {
+    s.parse()
 }
 
 fn main() {
@@ -189,12 +246,42 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", r.summary());
             }
         }
+        Job::Train { method, data, out, preset, steps, batch_size, seed, strategy, resume } => {
+            let job = jobs::train::TrainJob { method, data, out, preset, steps, batch_size, seed, strategy, resume };
+            let r = jobs::train::run(&job, progress.as_ref())?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!("{}", jobs::train::summary(&r));
+            }
+        }
+        Job::Eval { scenario, checkpoint, episodes, seed, plan, shard, threads } => {
+            let (i, n) = shard.split_once('/').and_then(|(i, n)| Some((i.parse().ok()?, n.parse().ok()?))).filter(|(i, n): &(usize, usize)| *n > 0 && i < n).ok_or_else(|| anyhow::anyhow!("--shard takes i/n with i < n, e.g. 0/4"))?;
+            // Batch-1 inference gains nothing from threads inside candle; the workers are the parallelism.
+            std::env::set_var("RAYON_NUM_THREADS", "1");
+            let checkpoint = if checkpoint.join("checkpoint").is_dir() { checkpoint.join("checkpoint") } else { checkpoint };
+            let job = jobs::eval::EvalJob { scenario, checkpoint, episodes, seed, threads, plan, shard: (i, n) };
+            let r = jobs::eval::run(&job, progress.as_ref())?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!("{}", jobs::eval::summary(&r));
+            }
+        }
         Job::Dataset { what: DatasetWhat::Inspect { root } } => {
             let r = jobs::dataset::inspect(&root)?;
             if cli.json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
                 jobs::dataset::print(&r);
+            }
+        }
+        Job::Bench { what: BenchWhat::Policy { method, preset, reps, train_steps } } => {
+            let b = jobs::bench::policy(method, &preset, reps, train_steps)?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&b)?);
+            } else {
+                jobs::bench::print_policy(&b);
             }
         }
         Job::Bench { what: BenchWhat::Sim { scenario, actions, frames } } => {
@@ -216,6 +303,8 @@ fn job_name(job: &Job) -> &'static str {
         Job::Expert { .. } => "expert",
         Job::Collect { .. } => "collect",
         Job::Dataset { .. } => "dataset inspect",
+        Job::Train { .. } => "train",
+        Job::Eval { .. } => "eval",
         Job::Bench { .. } => "bench sim",
     }
 }

@@ -139,7 +139,7 @@ impl PolicyConfig {
                     n_emb: if method == Method::Dpc { 64 } else { 64 },
                     n_layer: 2,
                     n_head: 4,
-                    p_drop_attn: 0.01,
+                    p_drop_attn: 0.0,
                     down_dims: vec![64, 128],
                     kernel_size: 5,
                     n_groups: 8,
@@ -147,7 +147,7 @@ impl PolicyConfig {
                     context: 20,
                 },
                 TrainConfig {
-                    steps: 20_000,
+                    steps: 10_000,
                     batch_size: 256,
                     lr: 3e-4,
                     weight_decay: 1e-3,

@@ -3,9 +3,9 @@
 //! Decision Transformer.
 
 use crate::config::{Method, PolicyConfig};
-use crate::nn::{additive_mask, linear, mish, sinusoidal, Attention, Conv1dP, Ctx, Ffn, LayerNorm};
+use crate::nn::{add_broadcast_param, additive_mask, linear, mish, sinusoidal, Attention, Conv1dP, Ctx, Ffn, LayerNorm, Linear};
 use candle_core::{Device, Module, Result, Tensor};
-use candle_nn::{GroupNorm, Linear, VarBuilder};
+use candle_nn::{GroupNorm, VarBuilder};
 
 /// Pre-LN decoder layer: causal self-attention, cross-attention to the condition memory, FFN.
 struct DecoderLayer {
@@ -83,7 +83,7 @@ impl TransformerDenoiser {
     pub fn forward(&self, noisy: &Tensor, k: &[f32], obs: &Tensor, rtg: Option<&Tensor>, ctx: &Ctx) -> Result<Tensor> {
         let dev = noisy.device();
         let b = noisy.dim(0)?;
-        let x = self.input_emb.forward(noisy)?.broadcast_add(&self.pos_emb)?;
+        let x = add_broadcast_param(&self.input_emb.forward(noisy)?, &self.pos_emb)?;
         let mut cond = vec![sinusoidal(k, self.n_emb, dev)?.unsqueeze(1)?];
         let always = if let (Some(emb), Some(r)) = (&self.rtg_emb, rtg) {
             cond.push(emb.forward(&r.reshape((b, 1, 1))?)?);
@@ -92,7 +92,7 @@ impl TransformerDenoiser {
             1
         };
         cond.push(self.obs_emb.forward(obs)?);
-        let cond = Tensor::cat(&cond, 1)?.broadcast_add(&self.cond_pos_emb)?;
+        let cond = add_broadcast_param(&Tensor::cat(&cond, 1)?, &self.cond_pos_emb)?;
         let mem = self.cond_mlp2.forward(&mish(&self.cond_mlp1.forward(&cond)?)?)?;
         let tp = self.pred_horizon;
         let tc = always + self.obs_horizon;

@@ -3,7 +3,7 @@
 //! gradient), so none of them is used here; `tests::every_parameter_gets_a_gradient` guards it.
 
 use candle_core::{DType, Device, Module, Result, Tensor, D};
-use candle_nn::{Linear, VarBuilder};
+use candle_nn::VarBuilder;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use std::cell::RefCell;
@@ -55,12 +55,64 @@ impl LayerNorm {
         let xc = x.broadcast_sub(&mean)?;
         let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
         let xn = xc.broadcast_div(&(var + 1e-5)?.sqrt()?)?;
-        xn.broadcast_mul(&self.weight)?.broadcast_add(&self.bias)
+        // The affine part as one matmul, [x̂, 1] @ [diag(w); b], so its gradients come from a
+        // matmul rather than from sums over the leading dims (slow in candle's CPU backend).
+        let dims = x.dims().to_vec();
+        let e = *dims.last().unwrap();
+        let n = x.elem_count() / e;
+        let eye = Tensor::eye(e, x.dtype(), x.device())?;
+        let wa = Tensor::cat(&[&eye.broadcast_mul(&self.weight.unsqueeze(0)?)?, &self.bias.unsqueeze(0)?], 0)?;
+        let ones = Tensor::ones((n, 1), x.dtype(), x.device())?;
+        Tensor::cat(&[&xn.reshape((n, e))?, &ones], 1)?.matmul(&wa)?.reshape(dims)
+    }
+}
+
+/// `x + p` for a parameter `p` of shape (1, T, E) broadcast over the batch, written as a
+/// matmul with a column of ones so that p's gradient is a matmul too.
+pub fn add_broadcast_param(x: &Tensor, p: &Tensor) -> Result<Tensor> {
+    let b = x.dim(0)?;
+    let ones = Tensor::ones((b, 1), x.dtype(), x.device())?;
+    let rest: usize = p.elem_count();
+    x + ones.matmul(&p.reshape((1, rest))?)?.reshape(x.shape())?
+}
+
+/// A linear layer whose bias rides inside the matmul (`[x, 1] @ [Wᵀ; b]`). Same parameters
+/// as candle's `Linear` (weight (out, in), bias (out)), but the bias gradient comes out of the
+/// matmul: candle computes it otherwise as a sum over the leading dims, which on the CPU costs
+/// more than the whole matmul at our sizes.
+pub struct Linear {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl Linear {
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let dims = x.dims().to_vec();
+        let i = *dims.last().unwrap();
+        let n = x.elem_count() / i;
+        let x2 = x.reshape((n, i))?;
+        let ones = Tensor::ones((n, 1), x.dtype(), x.device())?;
+        let xa = Tensor::cat(&[&x2, &ones], 1)?;
+        let wa = Tensor::cat(&[&self.weight.t()?, &self.bias.unsqueeze(0)?], 0)?;
+        let y = xa.matmul(&wa)?;
+        let mut out = dims;
+        *out.last_mut().unwrap() = self.weight.dim(0)?;
+        y.reshape(out)
+    }
+}
+
+impl Module for Linear {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        Linear::forward(self, x)
     }
 }
 
 pub fn linear(i: usize, o: usize, vb: VarBuilder) -> Result<Linear> {
-    candle_nn::linear(i, o, vb)
+    let b = 1.0 / (i as f64).sqrt();
+    Ok(Linear {
+        weight: vb.get_with_hints((o, i), "weight", candle_nn::Init::Uniform { lo: -b, up: b })?,
+        bias: vb.get_with_hints(o, "bias", candle_nn::Init::Uniform { lo: -b, up: b })?,
+    })
 }
 
 /// Multi-head attention with an optional additive mask (T_q × T_k), softmax built from

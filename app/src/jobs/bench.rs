@@ -80,3 +80,81 @@ pub fn print_sim(b: &SimBench) {
         println!("| render {0}×{0} (front camera, sync + render + readback) | {1:.0} fps |", r.size, r.frames_per_s);
     }
 }
+
+#[derive(Debug, Serialize)]
+pub struct PolicyBench {
+    pub method: String,
+    pub preset: String,
+    pub parameters: usize,
+    pub batch_size: usize,
+    /// (sampler, steps, threads, ms per chunk)
+    pub latency: Vec<(String, usize, usize, f64)>,
+    /// (threads, samples/s)
+    pub training: Vec<(usize, f64)>,
+}
+
+/// Inference latency per action chunk and training throughput of a method's preset, on
+/// synthetic data of the real observation/action sizes.
+pub fn policy(method: dexdiff_policy::Method, preset: &str, reps: usize, train_steps: usize) -> anyhow::Result<PolicyBench> {
+    use dexdiff_policy::data::{Episode, Trajectories};
+    use dexdiff_policy::{Policy, PolicyConfig};
+    let (od, ad) = (dexdiff_core::ObservationLayout::DIM, dexdiff_core::obs::ActionLayout::DIM);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let episodes = (0..40)
+        .map(|_| Episode {
+            obs: (0..70 * od).map(|_| rng.gen_range(-1.0..1.0)).collect(),
+            actions: (0..70 * ad).map(|_| rng.gen_range(-1.0..1.0)).collect(),
+            rewards: (0..70).map(|_| rng.gen_range(-0.1..0.0)).collect(),
+            success: true,
+        })
+        .collect();
+    let data = Trajectories { obs_dim: od, action_dim: ad, episodes };
+    let dir = std::env::temp_dir().join(format!("dexdiff-bench-{}", std::process::id()));
+    let mut cfg = PolicyConfig::preset(method, preset, od, ad).map_err(anyhow::Error::msg)?;
+    cfg.train.steps = train_steps;
+    cfg.train.checkpoint_every = 0;
+    let mut training = Vec::new();
+    let mut parameters = 0;
+    for threads in [1usize, 2] {
+        std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
+        let r = dexdiff_policy::train::train(&cfg, &data, &dir, None, |_, _| true)?;
+        parameters = r.parameters;
+        training.push((threads, r.samples_per_s));
+    }
+    let mut latency = Vec::new();
+    if method.is_diffusion() || method == dexdiff_policy::Method::Bc {
+        let mut policy = Policy::load(&dir.join("checkpoint"), None)?;
+        let window = vec![vec![0.1; od]; policy.cfg.obs_horizon];
+        let samplers: Vec<(&str, usize)> = if method.is_diffusion() { vec![("ddpm", 100), ("ddim", 10)] } else { vec![("mlp", 1)] };
+        for (sampler, steps) in samplers {
+            if method.is_diffusion() {
+                policy.cfg.sampler = sampler.to_string();
+                policy.cfg.inference_steps = steps;
+            }
+            for threads in [1usize, 2] {
+                std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
+                policy.sample(&window, 0.0, &mut rng, false)?; // warm-up
+                let t0 = Instant::now();
+                for _ in 0..reps {
+                    policy.sample(&window, 0.0, &mut rng, false)?;
+                }
+                latency.push((sampler.to_string(), steps, threads, t0.elapsed().as_secs_f64() * 1e3 / reps as f64));
+            }
+        }
+    }
+    std::env::remove_var("RAYON_NUM_THREADS");
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(PolicyBench { method: method.as_str().into(), preset: preset.into(), parameters, batch_size: cfg.train.batch_size, latency, training })
+}
+
+pub fn print_policy(b: &PolicyBench) {
+    println!("{} ({} preset, {} parameters)", b.method, b.preset, b.parameters);
+    println!("| what | threads | value |");
+    println!("|---|---|---|");
+    for (s, n, t, ms) in &b.latency {
+        println!("| inference per action chunk, {s} {n} steps | {t} | {ms:.2} ms |");
+    }
+    for (t, sps) in &b.training {
+        println!("| training, batch {} | {t} | {sps:.0} samples/s |", b.batch_size);
+    }
+}

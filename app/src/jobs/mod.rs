@@ -4,9 +4,11 @@
 pub mod bench;
 pub mod collect;
 pub mod dataset;
+pub mod eval;
 pub mod expert;
 pub mod scenes;
 pub mod sim;
+pub mod train;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -15,6 +17,7 @@ use std::sync::Arc;
 pub trait Progress: Send + Sync {
     fn start(&self, _what: &str, _total: u64) {}
     fn advance(&self, _n: u64) {}
+    fn set_message(&self, _msg: &str) {}
     fn finish(&self) {}
     fn cancelled(&self) -> bool {
         false
@@ -41,16 +44,21 @@ impl Progress for TerminalProgress {
     fn start(&self, what: &str, total: u64) {
         let bar = indicatif::ProgressBar::new(total);
         bar.set_style(
-            indicatif::ProgressStyle::with_template("{msg:>12} [{bar:40}] {pos}/{len} ({elapsed}, eta {eta})")
+            indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:40}] {pos}/{len} {msg} ({elapsed}, eta {eta})")
                 .unwrap()
                 .progress_chars("=> "),
         );
-        bar.set_message(what.to_string());
+        bar.set_prefix(what.to_string());
         *self.bar.lock().unwrap() = Some(bar);
     }
     fn advance(&self, n: u64) {
         if let Some(b) = &*self.bar.lock().unwrap() {
             b.inc(n);
+        }
+    }
+    fn set_message(&self, msg: &str) {
+        if let Some(b) = &*self.bar.lock().unwrap() {
+            b.set_message(msg.to_string());
         }
     }
     fn finish(&self) {

@@ -1,0 +1,139 @@
+//! `eval`: closed-loop rollouts of a policy in a scene, scored by the env (success, D).
+//! Evaluation seeds start at `EVAL_SEED_BASE`, so they never meet a collected one.
+
+use super::{parallel_map, Progress};
+use dexdiff_core::PlanTuple;
+use dexdiff_policy::{Controller, Policy};
+use dexdiff_sim::collect::EVAL_SEED_BASE;
+use dexdiff_sim::{scenarios, Env, EnvConfig, EpisodeInfo, RobotSource};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalJob {
+    pub scenario: String,
+    pub checkpoint: PathBuf,
+    pub episodes: usize,
+    pub seed: u64,
+    pub threads: usize,
+    /// The plan the policy executes (default: the scene's optimal plan, i.e. the oracle planner).
+    pub plan: Option<String>,
+    /// Shard i of n: this process runs episodes i, i+n, i+2n, ...
+    pub shard: (usize, usize),
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalReport {
+    pub scenario: String,
+    pub method: String,
+    pub checkpoint: PathBuf,
+    pub plan: String,
+    pub episodes: Vec<EpisodeInfo>,
+    pub successes: usize,
+    pub success_rate: f64,
+    /// Wilson 95% interval of the success rate.
+    pub ci95: (f64, f64),
+    pub mean_distance_error: f64,
+    pub wall_time_s: f64,
+    pub episodes_per_s: f64,
+}
+
+/// Wilson score interval at 95% for k successes out of n.
+pub fn wilson(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let z = 1.959964f64;
+    let (n, p) = (n as f64, k as f64 / n as f64);
+    let d = 1.0 + z * z / n;
+    let c = (p + z * z / (2.0 * n)) / d;
+    let h = z * ((p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt()) / d;
+    ((c - h).max(0.0), (c + h).min(1.0))
+}
+
+pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport> {
+    let spec = scenarios::load(&job.scenario)?;
+    let plan: PlanTuple = match &job.plan {
+        Some(p) => p.parse().map_err(anyhow::Error::msg)?,
+        None => dexdiff_sim::env::default_plan(&spec),
+    };
+    let probe = Policy::load(&job.checkpoint, None)?;
+    let method = probe.cfg.method.as_str().to_string();
+    drop(probe);
+    let (i, n) = job.shard;
+    let indices: Vec<usize> = (0..job.episodes).filter(|e| e % n == i).collect();
+    let t0 = std::time::Instant::now();
+    progress.start("eval", indices.len() as u64);
+    let episodes = parallel_map(
+        indices.len(),
+        job.threads,
+        progress,
+        || -> anyhow::Result<(Env, Policy)> { Ok((Env::new(EnvConfig { spec: spec.clone(), robot: RobotSource::Builtin })?, Policy::load(&job.checkpoint, None)?)) },
+        |(env, policy), k| -> anyhow::Result<EpisodeInfo> {
+            let e = indices[k];
+            let seed = EVAL_SEED_BASE + job.seed * dexdiff_sim::collect::SEEDS_PER_DATASET + e as u64;
+            rollout(env, policy, &plan, seed)
+        },
+    )?;
+    progress.finish();
+    let successes = episodes.iter().filter(|e| e.success).count();
+    let wall = t0.elapsed().as_secs_f64();
+    Ok(EvalReport {
+        scenario: spec.name.clone(),
+        method,
+        checkpoint: job.checkpoint.clone(),
+        plan: plan.to_string(),
+        successes,
+        success_rate: successes as f64 / episodes.len().max(1) as f64,
+        ci95: wilson(successes, episodes.len()),
+        mean_distance_error: episodes.iter().map(|e| e.distance_error).sum::<f64>() / episodes.len().max(1) as f64,
+        wall_time_s: wall,
+        episodes_per_s: episodes.len() as f64 / wall,
+        episodes,
+    })
+}
+
+/// One closed-loop episode of `policy` executing `plan`.
+pub fn rollout(env: &mut Env, policy: &Policy, plan: &PlanTuple, seed: u64) -> anyhow::Result<EpisodeInfo> {
+    let mut obs = env.reset_with_plan(seed, plan.clone())?;
+    let mut ctl = Controller::new(policy, seed);
+    ctl.reset(None);
+    let mut prev = None;
+    loop {
+        let a = ctl.act(&obs, prev)?;
+        let r = env.step(&a)?;
+        prev = Some(r.reward);
+        obs = r.obs;
+        if let Some(info) = r.episode {
+            return Ok(info);
+        }
+    }
+}
+
+pub fn summary(r: &EvalReport) -> String {
+    format!(
+        "eval {} on {} ({}): {}/{} succeeded ({:.0}%, 95% CI {:.0}–{:.0}%), mean D {:.3}, {:.2} episodes/s",
+        r.method,
+        r.scenario,
+        r.plan,
+        r.successes,
+        r.episodes.len(),
+        100.0 * r.success_rate,
+        100.0 * r.ci95.0,
+        100.0 * r.ci95.1,
+        r.mean_distance_error,
+        r.episodes_per_s
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn wilson_interval_matches_reference_values() {
+        // 7/10: (0.3968, 0.8922); 35/35: (0.9011, 1.0) (standard tables).
+        let (lo, hi) = super::wilson(7, 10);
+        assert!((lo - 0.3968).abs() < 1e-3 && (hi - 0.8922).abs() < 1e-3, "{lo} {hi}");
+        let (lo, hi) = super::wilson(35, 35);
+        assert!((lo - 0.9011).abs() < 1e-3 && (hi - 1.0).abs() < 1e-9, "{lo} {hi}");
+    }
+}
