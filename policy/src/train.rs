@@ -138,7 +138,7 @@ pub fn train(cfg: &PolicyConfig, data: &Trajectories, out: &Path, resume: Option
     let vars = sorted_vars(&vm);
     let norm = Normalizer::fit(data);
     let mut start = 0;
-    let mut ema: Vec<Tensor> = vars.iter().map(|(_, v)| v.as_tensor().copy()).collect::<Result<_>>()?;
+    let mut ema: Vec<Tensor> = vars.iter().map(|(_, v)| v.as_tensor().detach().copy()).collect::<Result<_>>()?;
     if let Some(dir) = resume {
         let state = checkpoint::load_training_state(dir, cfg, &vars, &dev)?;
         start = state.step;
@@ -191,7 +191,8 @@ pub fn train(cfg: &PolicyConfig, data: &Trajectories, out: &Path, resume: Option
         opt_plain.step(&grads)?;
         let d = ema_decay(cfg, step);
         for (e, (_, v)) in ema.iter_mut().zip(&vars) {
-            *e = ((&*e * d)? + (v.as_tensor() * (1.0 - d))?)?;
+            // Detached: an EMA that kept the graph would grow (and slow) with every step.
+            *e = ((&*e * d)? + (v.as_tensor().detach() * (1.0 - d))?)?.detach();
         }
         last_loss = loss.to_scalar::<f32>()? as f64;
         step += 1;

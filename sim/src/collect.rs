@@ -47,11 +47,14 @@ pub fn episode_plan(spec: &ScenarioSpec, dataset_seed: u64, index: usize) -> Epi
     } else if q < CLEAN_SHARE + NOISY_SHARE {
         NoiseConfig { action_std: rng.gen_range(0.2..0.5), mistake: Mistake::None }
     } else {
+        // Measured on 400-episode datasets: over-push always fails, a short push mostly
+        // still gets a pinch grasp; for push-to-wall, lifting early or letting go at 40°
+        // still succeeded every time (the high-friction fingers recover), so the wall's
+        // mistake is stalling part-way.
         let mistake = match (plan.structure, rng.gen_bool(0.5)) {
             (Structure::Edge, true) => Mistake::ShortPush,
             (Structure::Edge, false) => Mistake::OverPush,
-            (Structure::Wall, true) => Mistake::EarlyLift,
-            (Structure::Wall, false) => Mistake::HighLift,
+            (Structure::Wall, _) => Mistake::Stall,
         };
         NoiseConfig { action_std: 0.02, mistake }
     };

@@ -26,9 +26,33 @@ pub trait Expert {
 /// The expert that executes `plan` (edge → push-to-edge, wall → push-to-wall).
 pub fn for_plan(env: &Env, plan: &PlanTuple, noise: NoiseConfig, seed: u64) -> Box<dyn Expert + Send> {
     let u = push_axis(env, plan);
-    match plan.structure {
+    let inner: Box<dyn Expert + Send> = match plan.structure {
         Structure::Edge => Box::new(edge::EdgeExpert::new(u, noise, seed)),
         Structure::Wall => Box::new(wall::WallExpert::new(u, noise, seed)),
+    };
+    if noise.mistake == Mistake::Stall {
+        // Somewhere in the push or the lift: actions 3..=12.
+        Box::new(Stalling { inner, stall_at: 3 + (seed % 10) as usize, steps: 0 })
+    } else {
+        inner
+    }
+}
+
+/// An expert that stops acting after `stall_at` actions (the `Stall` mistake).
+struct Stalling {
+    inner: Box<dyn Expert + Send>,
+    stall_at: usize,
+    steps: usize,
+}
+
+impl Expert for Stalling {
+    fn act(&mut self, env: &Env) -> [f64; 6] {
+        self.steps += 1;
+        if self.steps > self.stall_at { [0.0; 6] } else { self.inner.act(env) }
+    }
+
+    fn phase(&self) -> &'static str {
+        self.inner.phase()
     }
 }
 

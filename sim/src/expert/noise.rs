@@ -16,8 +16,10 @@ pub enum Mistake {
     OverPush,
     /// Wall: start lifting before the object reaches the wall.
     EarlyLift,
-    /// Wall: keep lifting past the point where the object should be released.
+    /// Wall: let go of the object at 40° instead of letting it stand against the wall.
     HighLift,
+    /// Either: stop acting (hold still) part-way through the push or the lift.
+    Stall,
 }
 
 impl Mistake {
@@ -28,6 +30,7 @@ impl Mistake {
             Mistake::OverPush => "over_push",
             Mistake::EarlyLift => "early_lift",
             Mistake::HighLift => "high_lift",
+            Mistake::Stall => "stall",
         }
     }
 }
