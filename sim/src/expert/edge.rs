@@ -8,7 +8,7 @@
 //! 5.5 cm leaves room for the lower finger (3 cm insertion + 9 mm fingertip) without tipping.
 
 use super::noise::{ActionNoise, Mistake, NoiseConfig};
-use super::{action_towards, footprint, nearest_symmetric, rot_error, Expert};
+use super::{action_towards, footprint, nearest_symmetric, rot_error, towards_goal, Expert};
 use crate::env::Env;
 use nalgebra::{Matrix3, Vector3};
 
@@ -168,12 +168,11 @@ impl EdgeExpert {
                     return action_towards(env, &t, &ra);
                 }
                 Phase::Approach | Phase::Hold => {
-                    let goal = env.goal_pose_world();
-                    let ra = nearest_symmetric(env, goal.rot.to_rotation_matrix().matrix());
-                    if self.phase == Phase::Approach && (goal.pos - tcp).norm() < 0.003 {
+                    let (a, dp, _) = towards_goal(env);
+                    if self.phase == Phase::Approach && dp < 0.003 {
                         self.next(Phase::Hold);
                     }
-                    return action_towards(env, &goal.pos, &ra);
+                    return a;
                 }
             }
         }

@@ -88,6 +88,14 @@ pub fn nearest_symmetric(env: &Env, rot: &Matrix3<f64>) -> Matrix3<f64> {
     if rot_error(env, rot) <= rot_error(env, &flip) { *rot } else { flip }
 }
 
+/// The action towards the goal grasp pose (whichever of its two symmetric orientations is
+/// nearer), with the position (m) and rotation (rad) errors left.
+pub fn towards_goal(env: &Env) -> ([f64; 6], f64, f64) {
+    let goal = env.goal_pose_world();
+    let r = nearest_symmetric(env, goal.rot.to_rotation_matrix().matrix());
+    (action_towards(env, &goal.pos, &r), (goal.pos - env.tcp_pose().pos).norm(), rot_error(env, &r))
+}
+
 /// The object's horizontal axis closest to `u`, as a world unit vector (follows the yaw).
 pub fn object_axis_along(obj: &Pose, u: &Vector3<f64>) -> Vector3<f64> {
     let cands = [obj.axis(0), -obj.axis(0), obj.axis(1), -obj.axis(1)];

@@ -8,7 +8,7 @@
 //! MuJoCo's default soft contacts the fingertip creeps up the face and the lift stalls.
 
 use super::noise::{ActionNoise, Mistake, NoiseConfig};
-use super::{action_towards, footprint, nearest_symmetric, rot_error, Expert};
+use super::{action_towards, footprint, nearest_symmetric, rot_error, towards_goal, Expert};
 use crate::env::Env;
 use nalgebra::{Matrix3, Vector3};
 
@@ -200,12 +200,11 @@ impl WallExpert {
                     return action_towards(env, &t, &r);
                 }
                 Phase::Descend | Phase::Hold => {
-                    let goal = env.goal_pose_world();
-                    let r = nearest_symmetric(env, goal.rot.to_rotation_matrix().matrix());
-                    if self.phase == Phase::Descend && (goal.pos - tcp).norm() < 0.006 && rot_error(env, &r) < 5f64.to_radians() {
+                    let (a, dp, dr) = towards_goal(env);
+                    if self.phase == Phase::Descend && dp < 0.006 && dr < 5f64.to_radians() {
                         self.next(Phase::Hold);
                     }
-                    return action_towards(env, &goal.pos, &r);
+                    return a;
                 }
             }
         }
