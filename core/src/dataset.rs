@@ -28,7 +28,7 @@ use std::sync::Arc;
 pub const CODEBASE_VERSION: &str = "v3.0";
 pub const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
 pub const EPISODES_PATH: &str = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
-pub const GOAL_DIM: usize = 7;
+pub const GOAL_DIM: usize = ObservationLayout::POSE;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
@@ -163,7 +163,7 @@ fn features(images: Option<usize>) -> BTreeMap<String, FeatureInfo> {
     m.insert("observation.state".into(), f("float32", vec![ObservationLayout::DIM], Some(ObservationLayout::component_names())));
     m.insert(
         "observation.goal".into(),
-        f("float32", vec![GOAL_DIM], Some(["x", "y", "z", "qw", "qx", "qy", "qz"].iter().map(|s| s.to_string()).collect())),
+        f("float32", vec![GOAL_DIM], Some(ObservationLayout::POSE_COMPONENTS.iter().map(|s| s.to_string()).collect())),
     );
     m.insert("action".into(), f("float32", vec![ActionLayout::DIM], Some(ActionLayout::NAMES.iter().map(|s| s.to_string()).collect())));
     m.insert("next.reward".into(), f("float32", vec![1], None));

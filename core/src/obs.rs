@@ -1,31 +1,34 @@
 //! The observation layout, documented in one place. Every consumer (policy, dataset, studio)
 //! indexes observations through these ranges.
 //!
-//! | range  | what                                              |
-//! |--------|---------------------------------------------------|
-//! | 0..7   | gripper (TCP) pose in the world: pos xyz, quat wxyz |
-//! | 7..14  | object pose in the world: pos xyz, quat wxyz       |
-//! | 14..21 | gripper pose in the object frame                   |
-//! | 21..28 | goal grasp pose in the object frame                |
+//! | range  | what                                                         |
+//! |--------|--------------------------------------------------------------|
+//! | 0..9   | gripper (TCP) pose in the world: pos xyz, rotation columns x, y |
+//! | 9..18  | object pose in the world                                     |
+//! | 18..27 | gripper pose in the object frame                             |
+//! | 27..36 | goal grasp pose in the object frame                          |
 //!
-//! Quaternions are canonical (w >= 0). Positions in metres.
+//! Each pose is its position (m) and the first two columns of its rotation matrix, a
+//! continuous encoding (`Pose::to_pos_rot6d`): unit quaternions flip sign where w crosses 0,
+//! and a fingers-down gripper sits exactly there.
 
 use std::ops::Range;
 
 pub struct ObservationLayout;
 
 impl ObservationLayout {
-    pub const DIM: usize = 28;
-    pub const GRIPPER_WORLD: Range<usize> = 0..7;
-    pub const OBJECT_WORLD: Range<usize> = 7..14;
-    pub const GRIPPER_IN_OBJECT: Range<usize> = 14..21;
-    pub const GOAL_IN_OBJECT: Range<usize> = 21..28;
+    pub const POSE: usize = 9;
+    pub const DIM: usize = 36;
+    pub const GRIPPER_WORLD: Range<usize> = 0..9;
+    pub const OBJECT_WORLD: Range<usize> = 9..18;
+    pub const GRIPPER_IN_OBJECT: Range<usize> = 18..27;
+    pub const GOAL_IN_OBJECT: Range<usize> = 27..36;
+    pub const POSE_COMPONENTS: [&'static str; 9] = ["x", "y", "z", "r00", "r10", "r20", "r01", "r11", "r21"];
     pub const NAMES: [&'static str; 4] = ["gripper_world", "object_world", "gripper_in_object", "goal_in_object"];
 
     /// Names of every component, e.g. `gripper_world.qw`, for dataset feature metadata.
     pub fn component_names() -> Vec<String> {
-        let comps = ["x", "y", "z", "qw", "qx", "qy", "qz"];
-        Self::NAMES.iter().flat_map(|n| comps.iter().map(move |c| format!("{n}.{c}"))).collect()
+        Self::NAMES.iter().flat_map(|n| Self::POSE_COMPONENTS.iter().map(move |c| format!("{n}.{c}"))).collect()
     }
 }
 

@@ -78,6 +78,23 @@ impl Pose {
         [self.pos.x, self.pos.y, self.pos.z, q[0], q[1], q[2], q[3]]
     }
 
+    /// The 9 numbers pos (3) + the rotation's first two columns (6): a continuous encoding
+    /// (quaternions flip sign wherever w crosses 0, which a fingers-down gripper does all the
+    /// time), used for observations.
+    pub fn to_pos_rot6d(&self) -> [f64; 9] {
+        let r = self.rot.to_rotation_matrix();
+        let m = r.matrix();
+        [self.pos.x, self.pos.y, self.pos.z, m[(0, 0)], m[(1, 0)], m[(2, 0)], m[(0, 1)], m[(1, 1)], m[(2, 1)]]
+    }
+
+    /// Inverse of [`Pose::to_pos_rot6d`] (re-orthonormalizes the two columns).
+    pub fn from_pos_rot6d(a: &[f64]) -> Self {
+        let x = Vector3::new(a[3], a[4], a[5]).normalize();
+        let y0 = Vector3::new(a[6], a[7], a[8]);
+        let y = (y0 - x * x.dot(&y0)).normalize();
+        Self::from_axes(Vector3::new(a[0], a[1], a[2]), x, y, x.cross(&y))
+    }
+
     pub fn from_array(a: &[f64]) -> Self {
         Self::from_mj(&[a[0], a[1], a[2]], &[a[3], a[4], a[5], a[6]])
     }
@@ -100,6 +117,19 @@ mod tests {
         let back = a.compose(&rel);
         assert!((back.pos - b.pos).norm() < 1e-12);
         assert!(back.rot.angle_to(&b.rot) < 1e-12);
+    }
+
+    #[test]
+    fn the_rot6d_encoding_round_trips_and_is_continuous_where_quaternions_flip() {
+        let p = Pose::new(Vector3::new(0.1, 0.2, 0.3), UnitQuaternion::from_euler_angles(3.1, 0.2, -0.4));
+        let back = Pose::from_pos_rot6d(&p.to_pos_rot6d());
+        assert!((back.pos - p.pos).norm() < 1e-12 && back.rot.angle_to(&p.rot) < 1e-9);
+        // Fingers down: a half turn about x, with a small yaw either way. The quaternion's
+        // canonical sign flips between the two; the 6-D encoding barely moves.
+        let a = Pose::new(Vector3::zeros(), UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.01));
+        let b = Pose::new(Vector3::zeros(), UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, -0.01));
+        let d6: f64 = a.to_pos_rot6d().iter().zip(b.to_pos_rot6d()).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        assert!(d6 < 0.03, "{d6}");
     }
 
     #[test]

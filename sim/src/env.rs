@@ -279,10 +279,10 @@ impl Env {
         let obj = self.object_pose();
         let g = self.grasp.expect("reset() first");
         let mut o = Vec::with_capacity(ObservationLayout::DIM);
-        o.extend_from_slice(&tcp.to_array());
-        o.extend_from_slice(&obj.to_array());
-        o.extend_from_slice(&tcp.relative_to(&obj).to_array());
-        o.extend_from_slice(&g.pose_in_object.to_array());
+        o.extend_from_slice(&tcp.to_pos_rot6d());
+        o.extend_from_slice(&obj.to_pos_rot6d());
+        o.extend_from_slice(&tcp.relative_to(&obj).to_pos_rot6d());
+        o.extend_from_slice(&g.pose_in_object.to_pos_rot6d());
         o
     }
 
