@@ -39,6 +39,9 @@ impl Ctx {
     }
 }
 
+/// Below this many rows the matmul-folded forms (see [`Linear`]) cost more than they save.
+const SMALL_ROWS: usize = 64;
+
 /// LayerNorm from mean/variance primitives (differentiable).
 pub struct LayerNorm {
     weight: Tensor,
@@ -60,6 +63,9 @@ impl LayerNorm {
         let dims = x.dims().to_vec();
         let e = *dims.last().unwrap();
         let n = x.elem_count() / e;
+        if n <= SMALL_ROWS {
+            return xn.broadcast_mul(&self.weight)?.broadcast_add(&self.bias);
+        }
         let eye = Tensor::eye(e, x.dtype(), x.device())?;
         let wa = Tensor::cat(&[&eye.broadcast_mul(&self.weight.unsqueeze(0)?)?, &self.bias.unsqueeze(0)?], 0)?;
         let ones = Tensor::ones((n, 1), x.dtype(), x.device())?;
@@ -91,6 +97,12 @@ impl Linear {
         let i = *dims.last().unwrap();
         let n = x.elem_count() / i;
         let x2 = x.reshape((n, i))?;
+        if n <= SMALL_ROWS {
+            // Inference-sized inputs: the plain form is cheaper.
+            let mut out = dims;
+            *out.last_mut().unwrap() = self.weight.dim(0)?;
+            return x2.matmul(&self.weight.t()?)?.broadcast_add(&self.bias)?.reshape(out);
+        }
         let ones = Tensor::ones((n, 1), x.dtype(), x.device())?;
         let xa = Tensor::cat(&[&x2, &ones], 1)?;
         let wa = Tensor::cat(&[&self.weight.t()?, &self.bias.unsqueeze(0)?], 0)?;
