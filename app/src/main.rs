@@ -119,6 +119,15 @@ enum Job {
         /// i/n: run every n-th episode starting at i.
         #[arg(long, default_value = "0/1")]
         shard: String,
+        /// Sampler override: ddpm or ddim (diffusion methods).
+        #[arg(long)]
+        sampler: Option<String>,
+        /// Denoising steps for --sampler ddim (ddpm always runs all of them).
+        #[arg(long, default_value_t = 10)]
+        inference_steps: usize,
+        /// Write the report (every episode's record) here as JSON, its config beside it.
+        #[arg(long)]
+        out: Option<PathBuf>,
         #[arg(long, default_value_t = jobs::default_threads())]
         threads: usize,
     },
@@ -255,13 +264,21 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", jobs::train::summary(&r));
             }
         }
-        Job::Eval { scenario, checkpoint, episodes, seed, plan, shard, threads } => {
+        Job::Eval { scenario, checkpoint, episodes, seed, plan, shard, threads, sampler, inference_steps, out } => {
             let (i, n) = shard.split_once('/').and_then(|(i, n)| Some((i.parse().ok()?, n.parse().ok()?))).filter(|(i, n): &(usize, usize)| *n > 0 && i < n).ok_or_else(|| anyhow::anyhow!("--shard takes i/n with i < n, e.g. 0/4"))?;
             // Batch-1 inference gains nothing from threads inside candle; the workers are the parallelism.
             std::env::set_var("RAYON_NUM_THREADS", "1");
             let checkpoint = if checkpoint.join("checkpoint").is_dir() { checkpoint.join("checkpoint") } else { checkpoint };
-            let job = jobs::eval::EvalJob { scenario, checkpoint, episodes, seed, threads, plan, shard: (i, n) };
+            let sampler = sampler.map(|s| (s, inference_steps));
+            let job = jobs::eval::EvalJob { scenario, checkpoint, episodes, seed, threads, plan, shard: (i, n), sampler };
             let r = jobs::eval::run(&job, progress.as_ref())?;
+            if let Some(path) = &out {
+                if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(dir)?;
+                }
+                std::fs::write(path, serde_json::to_string_pretty(&r)?)?;
+                std::fs::write(path.with_extension("config.json"), serde_json::to_string_pretty(&job)?)?;
+            }
             if cli.json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {

@@ -20,6 +20,8 @@ pub struct EvalJob {
     pub plan: Option<String>,
     /// Shard i of n: this process runs episodes i, i+n, i+2n, ...
     pub shard: (usize, usize),
+    /// Override the checkpoint's sampler ("ddpm" or "ddim") and its number of steps.
+    pub sampler: Option<(String, usize)>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -68,7 +70,15 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
         indices.len(),
         job.threads,
         progress,
-        || -> anyhow::Result<(Env, Policy)> { Ok((Env::new(EnvConfig { spec: spec.clone(), robot: RobotSource::Builtin })?, Policy::load(&job.checkpoint, None)?)) },
+        || -> anyhow::Result<(Env, Policy)> {
+            let mut policy = Policy::load(&job.checkpoint, None)?;
+            if let Some((s, n)) = &job.sampler {
+                policy.cfg.sampler = s.clone();
+                policy.cfg.inference_steps = *n;
+                policy.cfg.validate().map_err(anyhow::Error::msg)?;
+            }
+            Ok((Env::new(EnvConfig { spec: spec.clone(), robot: RobotSource::Builtin })?, policy))
+        },
         |(env, policy), k| -> anyhow::Result<EpisodeInfo> {
             let e = indices[k];
             let seed = EVAL_SEED_BASE + job.seed * dexdiff_sim::collect::SEEDS_PER_DATASET + e as u64;
