@@ -7,7 +7,7 @@
 //! the traverse happens at 17 cm because the sideways hand is 20.8 cm tall; an overhang of
 //! 5.5 cm leaves room for the lower finger (3 cm insertion + 9 mm fingertip) without tipping.
 
-use super::noise::{ActionNoise, Mistake, NoiseConfig};
+use super::noise::{Mistake, NoiseConfig};
 use super::{action_towards, footprint, nearest_symmetric, rot_error, towards_goal, Expert};
 use crate::env::Env;
 use nalgebra::{Matrix3, Vector3};
@@ -29,7 +29,6 @@ pub struct EdgeExpert {
     phase: Phase,
     phase_steps: usize,
     overhang_target: f64,
-    noise: ActionNoise,
 }
 
 /// Half the finger thickness along the push (the finger face is this far from the TCP).
@@ -40,13 +39,13 @@ const OUTSIDE: f64 = 0.05;
 pub const OVERHANG: f64 = 0.055;
 
 impl EdgeExpert {
-    pub fn new(u: Vector3<f64>, noise: NoiseConfig, seed: u64) -> Self {
+    pub fn new(u: Vector3<f64>, noise: NoiseConfig) -> Self {
         let overhang_target = match noise.mistake {
             Mistake::ShortPush => 0.015,
             Mistake::OverPush => 0.115,
             _ => OVERHANG,
         };
-        Self { u, phase: Phase::Above, phase_steps: 0, overhang_target, noise: ActionNoise::new(noise.action_std, seed) }
+        Self { u, phase: Phase::Above, phase_steps: 0, overhang_target }
     }
 
     fn push_rot(&self) -> Matrix3<f64> {
@@ -183,7 +182,7 @@ impl Expert for EdgeExpert {
     fn act(&mut self, env: &Env) -> [f64; 6] {
         let a = self.plan(env);
         self.phase_steps += 1;
-        self.noise.apply(a)
+        a
     }
 
     fn phase(&self) -> &'static str {

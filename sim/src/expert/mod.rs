@@ -26,15 +26,35 @@ pub trait Expert {
 /// The expert that executes `plan` (edge → push-to-edge, wall → push-to-wall).
 pub fn for_plan(env: &Env, plan: &PlanTuple, noise: NoiseConfig, seed: u64) -> Box<dyn Expert + Send> {
     let u = push_axis(env, plan);
-    let inner: Box<dyn Expert + Send> = match plan.structure {
-        Structure::Edge => Box::new(edge::EdgeExpert::new(u, noise, seed)),
-        Structure::Wall => Box::new(wall::WallExpert::new(u, noise, seed)),
+    let mut inner: Box<dyn Expert + Send> = match plan.structure {
+        Structure::Edge => Box::new(edge::EdgeExpert::new(u, noise)),
+        Structure::Wall => Box::new(wall::WallExpert::new(u, noise)),
     };
+    if noise.action_std > 0.0 {
+        inner = Box::new(Noisy { inner, noise: noise::ActionNoise::new(noise.action_std, seed) });
+    }
     if noise.mistake == Mistake::Stall {
         // Somewhere in the push or the lift: actions 3..=12.
         Box::new(Stalling { inner, stall_at: 3 + (seed % 10) as usize, steps: 0 })
     } else {
         inner
+    }
+}
+
+/// An expert whose actions get Gaussian noise (deterministic per episode seed).
+struct Noisy {
+    inner: Box<dyn Expert + Send>,
+    noise: noise::ActionNoise,
+}
+
+impl Expert for Noisy {
+    fn act(&mut self, env: &Env) -> [f64; 6] {
+        let a = self.inner.act(env);
+        self.noise.apply(a)
+    }
+
+    fn phase(&self) -> &'static str {
+        self.inner.phase()
     }
 }
 

@@ -7,7 +7,7 @@
 //! Needs hard friction (noslip iterations, or an elliptic cone with a high impratio): with
 //! MuJoCo's default soft contacts the fingertip creeps up the face and the lift stalls.
 
-use super::noise::{ActionNoise, Mistake, NoiseConfig};
+use super::noise::{Mistake, NoiseConfig};
 use super::{action_towards, footprint, nearest_symmetric, rot_error, towards_goal, Expert};
 use crate::env::Env;
 use nalgebra::{Matrix3, Vector3};
@@ -32,7 +32,6 @@ pub struct WallExpert {
     axis: Option<(usize, f64)>,
     release_tilt: f64,
     skip_push: bool,
-    noise: ActionNoise,
 }
 
 pub const PITCH: f64 = std::f64::consts::FRAC_PI_3;
@@ -44,7 +43,7 @@ const ARC_STEP: f64 = 0.02;
 pub const RELEASE_TILT_DEG: f64 = 82.0;
 
 impl WallExpert {
-    pub fn new(u: Vector3<f64>, noise: NoiseConfig, seed: u64) -> Self {
+    pub fn new(u: Vector3<f64>, noise: NoiseConfig) -> Self {
         let release_tilt = match noise.mistake {
             Mistake::HighLift => 40.0f64.to_radians(),
             _ => RELEASE_TILT_DEG.to_radians(),
@@ -56,7 +55,6 @@ impl WallExpert {
             axis: None,
             release_tilt,
             skip_push: noise.mistake == Mistake::EarlyLift,
-            noise: ActionNoise::new(noise.action_std, seed),
         }
     }
 
@@ -215,7 +213,7 @@ impl Expert for WallExpert {
     fn act(&mut self, env: &Env) -> [f64; 6] {
         let a = self.plan(env);
         self.phase_steps += 1;
-        self.noise.apply(a)
+        a
     }
 
     fn phase(&self) -> &'static str {
