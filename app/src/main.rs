@@ -94,6 +94,12 @@ enum Job {
         steps: Option<usize>,
         #[arg(long)]
         batch_size: Option<usize>,
+        /// Peak learning rate (default: the preset's).
+        #[arg(long)]
+        lr: Option<f64>,
+        /// Write OUT/checkpoint every N steps (default: the preset's).
+        #[arg(long)]
+        checkpoint_every: Option<usize>,
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Only episodes of this strategy tuple, e.g. "right<book, edge>".
@@ -255,8 +261,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", r.summary());
             }
         }
-        Job::Train { method, data, out, preset, steps, batch_size, seed, strategy, resume } => {
-            let job = jobs::train::TrainJob { method, data, out, preset, steps, batch_size, seed, strategy, resume };
+        Job::Train { method, data, out, preset, steps, batch_size, lr, checkpoint_every, seed, strategy, resume } => {
+            let job = jobs::train::TrainJob { method, data, out, preset, steps, batch_size, lr, checkpoint_every, seed, strategy, resume };
             let r = jobs::train::run(&job, progress.as_ref())?;
             if cli.json {
                 println!("{}", serde_json::to_string(&r)?);

@@ -16,6 +16,8 @@ pub struct TrainJob {
     pub preset: String,
     pub steps: Option<usize>,
     pub batch_size: Option<usize>,
+    pub lr: Option<f64>,
+    pub checkpoint_every: Option<usize>,
     pub seed: u64,
     pub strategy: Option<String>,
     pub resume: bool,
@@ -29,6 +31,12 @@ pub fn config_for(job: &TrainJob) -> anyhow::Result<PolicyConfig> {
     }
     if let Some(b) = job.batch_size {
         cfg.train.batch_size = b;
+    }
+    if let Some(lr) = job.lr {
+        cfg.train.lr = lr;
+    }
+    if let Some(n) = job.checkpoint_every {
+        cfg.train.checkpoint_every = n;
     }
     cfg.seed = job.seed;
     cfg.strategy = job.strategy.clone();
