@@ -167,15 +167,10 @@ impl Env {
         let gdelta: [f64; 3] = [uni(-g.range[0], g.range[0]), uni(-g.range[1], g.range[1]), uni(-g.range[2], g.range[2])];
 
         let nominal = ObjectParams::nominal(&spec);
+        // The footprint scales (box sides, cylinder diameter); the thickness stays.
         let mut size = nominal.size;
-        if spec.object.shape == Shape::Box {
-            // Thickness stays; the footprint scales.
-            size[0] *= size_scale;
-            size[1] *= size_scale;
-        } else {
-            size[0] *= size_scale;
-            size[1] *= size_scale;
-        }
+        size[0] *= size_scale;
+        size[1] *= size_scale;
         let object = ObjectParams { size, mass: nominal.mass * mass_scale, friction: nominal.friction * friction_scale };
         self.world.set_object(object)?;
         let idx = self.world.idx.clone();
@@ -383,14 +378,13 @@ impl Env {
         let mut target: Option<Vector3<f64>> = None;
         for i in 0..LIFT_CLOSE_ACTIONS + LIFT_UP_ACTIONS + LIFT_HOLD_ACTIONS {
             let up = i >= LIFT_CLOSE_ACTIONS && i < LIFT_CLOSE_ACTIONS + LIFT_UP_ACTIONS;
-            let t = self.run_action(GRIPPER_CLOSED, |tcp, osc| {
+            self.run_action(GRIPPER_CLOSED, |tcp, osc| {
                 let base = *target.get_or_insert(tcp.pos);
                 let p = if up { base + Vector3::new(0.0, 0.0, LIFT_STEP) } else { base };
                 target = Some(p);
                 osc.goal_pos = p;
                 osc.goal_rot = hold_rot;
             });
-            let _ = t;
         }
         let lift = self.object_pose().pos.z - z0;
         (lift, self.fingers_touch_object())
