@@ -146,10 +146,12 @@ impl PolicyConfig {
                     mlp_hidden: vec![256, 256, 256],
                     context: 20,
                 },
+                // Measured on basic (results/basic-closed-loop.md): per minute of one core,
+                // batch 64 at lr 1e-3 beat batch 256 at 3e-4 (8/35 vs 3/35 closed loop).
                 TrainConfig {
-                    steps: 10_000,
-                    batch_size: 256,
-                    lr: 3e-4,
+                    steps: 30_000,
+                    batch_size: 64,
+                    lr: 1e-3,
                     weight_decay: 1e-3,
                     beta1: 0.9,
                     beta2: 0.95,
