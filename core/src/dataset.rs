@@ -85,14 +85,19 @@ pub struct EpisodeRecord {
 impl EpisodeRecord {
     /// Undiscounted return-to-go per frame: the rewards from this frame to the end.
     pub fn returns_to_go(&self) -> Vec<f32> {
-        let mut out = vec![0.0f32; self.rewards.len()];
-        let mut acc = 0.0f64;
-        for i in (0..self.rewards.len()).rev() {
-            acc += self.rewards[i] as f64;
-            out[i] = acc as f32;
-        }
-        out
+        returns_to_go(&self.rewards)
     }
+}
+
+/// Undiscounted return-to-go of a reward sequence: R_t = Σ_{k ≥ t} r_k (summed in f64).
+pub fn returns_to_go(rewards: &[f32]) -> Vec<f32> {
+    let mut out = vec![0.0f32; rewards.len()];
+    let mut acc = 0.0f64;
+    for i in (0..rewards.len()).rev() {
+        acc += rewards[i] as f64;
+        out[i] = acc as f32;
+    }
+    out
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -398,10 +403,7 @@ pub fn write_dataset(root: &Path, scene: &str, fps: f64, image: Option<(&str, us
     stats.insert("action".to_string(), FeatureStats::of(&rows(&action, ActionLayout::DIM)));
     stats.insert("next.reward".to_string(), FeatureStats::of(&rows(&reward, 1)));
     stats.insert("return_to_go".to_string(), FeatureStats::of(&rows(&rtg, 1)));
-    let json = |p: &Path, v: &dyn erased::Ser| -> Result<(), DatasetError> {
-        std::fs::write(p, v.to_json()).map_err(|e| io(p, e))
-    };
-    json(&tmp.join("meta/stats.json"), &stats)?;
+    write_json(&tmp.join("meta/stats.json"), &stats)?;
 
     let info = DatasetInfo {
         codebase_version: CODEBASE_VERSION.into(),
@@ -421,7 +423,7 @@ pub fn write_dataset(root: &Path, scene: &str, fps: f64, image: Option<(&str, us
         image_size: image.map(|i| i.1),
     };
     // info.json last: its presence (with the marker gone) is what makes a dataset complete.
-    json(&tmp.join("meta/info.json"), &info)?;
+    write_json(&tmp.join("meta/info.json"), &info)?;
     std::fs::remove_file(tmp.join(PARTIAL_MARKER)).map_err(|e| io(&tmp, e))?;
     if root.exists() {
         std::fs::remove_dir_all(root).map_err(|e| io(root, e))?;
@@ -430,15 +432,8 @@ pub fn write_dataset(root: &Path, scene: &str, fps: f64, image: Option<(&str, us
     Ok(info)
 }
 
-mod erased {
-    pub trait Ser {
-        fn to_json(&self) -> String;
-    }
-    impl<T: serde::Serialize> Ser for T {
-        fn to_json(&self) -> String {
-            serde_json::to_string_pretty(self).expect("serializable")
-        }
-    }
+fn write_json<T: Serialize>(p: &Path, v: &T) -> Result<(), DatasetError> {
+    std::fs::write(p, serde_json::to_string_pretty(v).expect("serializable")).map_err(|e| io(p, e))
 }
 
 /// A dataset read back into memory.

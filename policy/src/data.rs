@@ -26,13 +26,7 @@ impl Episode {
     }
 
     pub fn returns_to_go(&self) -> Vec<f32> {
-        let mut out = vec![0.0; self.len()];
-        let mut acc = 0.0f64;
-        for i in (0..self.len()).rev() {
-            acc += self.rewards[i] as f64;
-            out[i] = acc as f32;
-        }
-        out
+        dexdiff_core::dataset::returns_to_go(&self.rewards)
     }
 }
 

@@ -2,7 +2,7 @@
 //! softmax_last_dim, rms_norm and SDPA have no backward pass (they silently cut the
 //! gradient), so none of them is used here; `tests::every_parameter_gets_a_gradient` guards it.
 
-use candle_core::{DType, Device, Module, Result, Tensor, D};
+use candle_core::{Device, Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -214,10 +214,6 @@ pub fn mish(x: &Tensor) -> Result<Tensor> {
     candle_nn::ops::mish(x)
 }
 
-pub fn zeros(shape: &[usize], device: &Device) -> Result<Tensor> {
-    Tensor::zeros(shape, DType::F32, device)
-}
-
 /// Conv1d as unfold + matmul. candle 0.11.1's own conv1d computes a wrong gradient for its
 /// kernel (checked against finite differences: `tests::conv1d_kernel_gradient_is_right`),
 /// so the U-Net uses this one, built from ops whose gradients are right. Weights are laid
@@ -275,7 +271,7 @@ impl Conv1dP {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::Var;
+    use candle_core::{DType, Var};
 
     fn numeric_grad(f: &dyn Fn(&Tensor) -> Result<f32>, w: &[f32], shape: &[usize], i: usize) -> f32 {
         let (mut p, mut m) = (w.to_vec(), w.to_vec());

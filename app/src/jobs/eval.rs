@@ -59,9 +59,7 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
         Some(p) => p.parse().map_err(anyhow::Error::msg)?,
         None => dexdiff_sim::env::default_plan(&spec),
     };
-    let probe = Policy::load(&job.checkpoint, None)?;
-    let method = probe.cfg.method.as_str().to_string();
-    drop(probe);
+    let method = dexdiff_policy::checkpoint::load_config(&job.checkpoint)?.method.as_str().to_string();
     let (i, n) = job.shard;
     let indices: Vec<usize> = (0..job.episodes).filter(|e| e % n == i).collect();
     let t0 = std::time::Instant::now();
