@@ -1,9 +1,9 @@
 //! `studio`: DexDiff Studio. `studio --headless <job>` runs every job without a display.
 
-mod jobs;
+use studio::{gui, jobs};
 
 use clap::{Parser, Subcommand};
-use jobs::{Progress, Silent, TerminalProgress};
+use jobs::{JobSpec, Progress, Silent, TerminalProgress};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -17,8 +17,35 @@ struct Cli {
     /// Print one JSON object on stdout instead of a table.
     #[arg(long, global = true)]
     json: bool,
+    #[command(flatten)]
+    window: WindowArgs,
     #[command(subcommand)]
     job: Option<Job>,
+}
+
+/// Options of the studio window (`studio` with no job).
+#[derive(clap::Args, Debug)]
+struct WindowArgs {
+    /// Open the Rollout panel with this scene loaded (a built-in name or a spec file).
+    #[arg(long)]
+    scenario: Option<String>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The rollout's controller: zero, expert or policy (policy needs --checkpoint).
+    #[arg(long, default_value = "expert")]
+    controller: String,
+    /// A policy run folder or checkpoint for the rollout.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Play the loaded rollout at once.
+    #[arg(long)]
+    play: bool,
+    /// Start on this panel: rollout or jobs.
+    #[arg(long)]
+    panel: Option<String>,
+    /// Save a PNG screenshot of the window once it has settled, then quit (GUI checks).
+    #[arg(long)]
+    screenshot: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -193,13 +220,11 @@ fn main() {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     let Some(job) = cli.job else {
-        anyhow::bail!(
-            "the studio window is not built yet; run a job with `studio --headless <job>` (see `studio --help`)"
-        );
+        if cli.headless {
+            anyhow::bail!("--headless runs a job; name one, e.g. `studio --headless sim --scenario basic` (see `studio --help`)");
+        }
+        return open_window(cli.window);
     };
-    if !cli.headless {
-        anyhow::bail!("jobs run with --headless (the GUI is not built yet): studio --headless {}", job_name(&job));
-    }
     let cancel = Arc::new(AtomicBool::new(false));
     {
         let c = cancel.clone();
@@ -222,74 +247,25 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
         Job::Sim { scenario, seed, policy, steps, render, camera, width, height, robot } => {
-            let cfg = jobs::sim::SimConfig { scenario, seed, policy, steps, render, camera, width, height, robot };
-            let report = jobs::sim::run(&cfg, progress.as_ref())?;
-            if let Some(png) = &report.render {
-                let cfg_path = png.with_extension("config.json");
-                std::fs::write(&cfg_path, serde_json::to_string_pretty(&cfg)?)?;
-            }
-            if cli.json {
-                println!("{}", serde_json::to_string(&report)?);
-            } else {
-                println!("{}", report.summary());
-            }
+            run_spec(JobSpec::Sim(jobs::sim::SimConfig { scenario, seed, policy, steps, render, camera, width, height, robot }), cli.json, progress.as_ref())?;
         }
         Job::Expert { scenario, seeds, first_seed, plan, threads } => {
-            let r = jobs::expert::run(&scenario, plan.as_deref(), seeds, first_seed, threads, progress.as_ref())?;
-            if cli.json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                println!("{}", r.summary());
-                for (phase, seeds) in &r.failures {
-                    println!("  failed in {phase}: seeds {seeds:?}");
-                }
-            }
+            run_spec(JobSpec::Expert(jobs::expert::ExpertJob { scenario, plan, seeds, first_seed, threads }), cli.json, progress.as_ref())?;
         }
         Job::Collect { scenario, episodes, out, seed, threads, images } => {
-            let images = match images {
-                None => None,
-                Some(s) => {
-                    let (cam, size) = s.split_once(':').ok_or_else(|| anyhow::anyhow!("--images takes CAMERA:SIZE, e.g. front:96"))?;
-                    Some((cam.to_string(), size.parse().map_err(|_| anyhow::anyhow!("--images: '{size}' is not a size in pixels"))?))
-                }
-            };
-            let cfg = jobs::collect::CollectConfig { scenario, episodes, out, seed, threads, images };
-            let r = jobs::collect::run(&cfg, progress.as_ref())?;
-            if cli.json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                println!("{}", r.summary());
-            }
+            let images = images.as_deref().map(jobs::collect::parse_images).transpose()?;
+            run_spec(JobSpec::Collect(jobs::collect::CollectConfig { scenario, episodes, out, seed, threads, images }), cli.json, progress.as_ref())?;
         }
         Job::Train { method, data, out, preset, steps, batch_size, lr, checkpoint_every, seed, strategy, resume } => {
             let job = jobs::train::TrainJob { method, data, out, preset, steps, batch_size, lr, checkpoint_every, seed, strategy, resume };
-            let r = jobs::train::run(&job, progress.as_ref())?;
-            if cli.json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                println!("{}", jobs::train::summary(&r));
-            }
+            run_spec(JobSpec::Train(job), cli.json, progress.as_ref())?;
         }
         Job::Eval { scenario, checkpoint, episodes, seed, plan, shard, threads, sampler, inference_steps, out } => {
-            let (i, n) = shard.split_once('/').and_then(|(i, n)| Some((i.parse().ok()?, n.parse().ok()?))).filter(|(i, n): &(usize, usize)| *n > 0 && i < n).ok_or_else(|| anyhow::anyhow!("--shard takes i/n with i < n, e.g. 0/4"))?;
-            // Batch-1 inference gains nothing from threads inside candle; the workers are the parallelism.
-            std::env::set_var("RAYON_NUM_THREADS", "1");
-            let checkpoint = if checkpoint.join("checkpoint").is_dir() { checkpoint.join("checkpoint") } else { checkpoint };
+            let shard = jobs::eval::parse_shard(&shard)?;
+            let checkpoint = jobs::eval::checkpoint_dir(checkpoint);
             let sampler = sampler.map(|s| (s, inference_steps));
-            let job = jobs::eval::EvalJob { scenario, checkpoint, episodes, seed, threads, plan, shard: (i, n), sampler };
-            let r = jobs::eval::run(&job, progress.as_ref())?;
-            if let Some(path) = &out {
-                if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-                    std::fs::create_dir_all(dir)?;
-                }
-                std::fs::write(path, serde_json::to_string_pretty(&r)?)?;
-                std::fs::write(path.with_extension("config.json"), serde_json::to_string_pretty(&job)?)?;
-            }
-            if cli.json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                println!("{}", jobs::eval::summary(&r));
-            }
+            let job = jobs::eval::EvalJob { scenario, checkpoint, episodes, seed, threads, plan, shard, sampler, out };
+            run_spec(JobSpec::Eval(job), cli.json, progress.as_ref())?;
         }
         Job::Dataset { what: DatasetWhat::Inspect { root } } => {
             let r = jobs::dataset::inspect(&root)?;
@@ -319,15 +295,37 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn job_name(job: &Job) -> &'static str {
-    match job {
-        Job::Scenes => "scenes",
-        Job::Sim { .. } => "sim",
-        Job::Expert { .. } => "expert",
-        Job::Collect { .. } => "collect",
-        Job::Dataset { .. } => "dataset inspect",
-        Job::Train { .. } => "train",
-        Job::Eval { .. } => "eval",
-        Job::Bench { .. } => "bench sim",
+fn open_window(w: WindowArgs) -> anyhow::Result<()> {
+    use gui::rollout::{ControllerChoice, RolloutRequest};
+    let controller = match w.controller.as_str() {
+        "zero" => ControllerChoice::Zero,
+        "expert" => ControllerChoice::Expert,
+        "policy" => ControllerChoice::Policy,
+        other => anyhow::bail!("--controller takes zero, expert or policy, not '{other}'"),
+    };
+    if controller == ControllerChoice::Policy && w.checkpoint.is_none() {
+        anyhow::bail!("--controller policy needs --checkpoint RUN");
     }
+    let panel = match w.panel.as_deref() {
+        None => None,
+        Some("rollout") => Some(gui::Panel::Rollout),
+        Some("jobs") => Some(gui::Panel::Jobs),
+        Some(other) => anyhow::bail!("--panel takes rollout or jobs, not '{other}'"),
+    };
+    let rollout = w.scenario.map(|scenario| RolloutRequest { scenario, seed: w.seed, controller, checkpoint: w.checkpoint, target_return: None, plan: None });
+    gui::run(gui::GuiOptions { rollout, play: w.play, screenshot: w.screenshot, panel })
+}
+
+/// Runs a job and prints its one-line summary (or its report as JSON).
+fn run_spec(spec: JobSpec, json: bool, progress: &dyn Progress) -> anyhow::Result<()> {
+    let out = spec.run(progress)?;
+    if json {
+        println!("{}", serde_json::to_string(&out.report)?);
+    } else {
+        println!("{}", out.summary);
+        for d in &out.details {
+            println!("  {d}");
+        }
+    }
+    Ok(())
 }

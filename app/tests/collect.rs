@@ -18,7 +18,20 @@ fn workdir(name: &str) -> PathBuf {
 
 fn collect(out: &Path, scene: &str, episodes: usize, threads: usize, extra: &[&str]) {
     let st = studio()
-        .args(["--headless", "--json", "collect", "--scenario", scene, "--episodes", &episodes.to_string(), "--threads", &threads.to_string(), "--seed", "3", "--out"])
+        .args([
+            "--headless",
+            "--json",
+            "collect",
+            "--scenario",
+            scene,
+            "--episodes",
+            &episodes.to_string(),
+            "--threads",
+            &threads.to_string(),
+            "--seed",
+            "3",
+            "--out",
+        ])
         .arg(out)
         .args(extra)
         .output()
@@ -69,11 +82,7 @@ fn one_thread_and_two_threads_collect_the_same_dataset() {
 fn a_killed_collection_is_never_left_looking_complete() {
     let dir = workdir("kill");
     let out = dir.join("basic");
-    let mut child = studio()
-        .args(["--headless", "--json", "collect", "--scenario", "basic", "--episodes", "400", "--out"])
-        .arg(&out)
-        .spawn()
-        .unwrap();
+    let mut child = studio().args(["--headless", "--json", "collect", "--scenario", "basic", "--episodes", "400", "--out"]).arg(&out).spawn().unwrap();
     let partial = dir.join("basic.partial");
     let t0 = std::time::Instant::now();
     while !partial.join("COLLECTING").exists() {

@@ -14,8 +14,7 @@
 use crate::obs::{ActionLayout, ObservationLayout};
 use arrow_array::builder::{BinaryBuilder, StringBuilder};
 use arrow_array::{
-    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int64Array, ListArray, RecordBatch, StringArray,
-    StructArray,
+    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int64Array, ListArray, RecordBatch, StringArray, StructArray,
 };
 use arrow_schema::{DataType, Field, Fields, Schema};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -166,10 +165,7 @@ fn features(images: Option<usize>) -> BTreeMap<String, FeatureInfo> {
     let f = |dtype: &str, shape: Vec<usize>, names: Option<Vec<String>>| FeatureInfo { dtype: dtype.into(), shape, names };
     let mut m = BTreeMap::new();
     m.insert("observation.state".into(), f("float32", vec![ObservationLayout::DIM], Some(ObservationLayout::component_names())));
-    m.insert(
-        "observation.goal".into(),
-        f("float32", vec![GOAL_DIM], Some(ObservationLayout::POSE_COMPONENTS.iter().map(|s| s.to_string()).collect())),
-    );
+    m.insert("observation.goal".into(), f("float32", vec![GOAL_DIM], Some(ObservationLayout::POSE_COMPONENTS.iter().map(|s| s.to_string()).collect())));
     m.insert("action".into(), f("float32", vec![ActionLayout::DIM], Some(ActionLayout::NAMES.iter().map(|s| s.to_string()).collect())));
     m.insert("next.reward".into(), f("float32", vec![1], None));
     m.insert("next.done".into(), f("bool", vec![1], None));
@@ -180,10 +176,7 @@ fn features(images: Option<usize>) -> BTreeMap<String, FeatureInfo> {
     m.insert("index".into(), f("int64", vec![1], None));
     m.insert("task_index".into(), f("int64", vec![1], None));
     if let Some(s) = images {
-        m.insert(
-            "observation.images.front".into(),
-            f("image", vec![s, s, 3], Some(vec!["height".into(), "width".into(), "channels".into()])),
-        );
+        m.insert("observation.images.front".into(), f("image", vec![s, s, 3], Some(vec!["height".into(), "width".into(), "channels".into()])));
     }
     m
 }
@@ -202,9 +195,7 @@ fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<(), DatasetError> {
         std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     }
     let file = std::fs::File::create(path).map_err(|e| io(path, e))?;
-    let props = parquet::file::properties::WriterProperties::builder()
-        .set_compression(parquet::basic::Compression::SNAPPY)
-        .build();
+    let props = parquet::file::properties::WriterProperties::builder().set_compression(parquet::basic::Compression::SNAPPY).build();
     let mut w = ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(|e| io(path, e))?;
     w.write(batch).map_err(|e| io(path, e))?;
     w.close().map_err(|e| io(path, e))?;
@@ -241,7 +232,14 @@ pub fn begin_dataset(root: &Path, config: &serde_json::Value) -> Result<(), Data
 
 /// Writes a whole dataset atomically: into `root.partial/`, then renamed to `root`
 /// (replacing an older dataset there). `config` (the job's config) is saved beside it.
-pub fn write_dataset(root: &Path, scene: &str, fps: f64, image: Option<(&str, usize)>, episodes: &[EpisodeRecord], config: &serde_json::Value) -> Result<DatasetInfo, DatasetError> {
+pub fn write_dataset(
+    root: &Path,
+    scene: &str,
+    fps: f64,
+    image: Option<(&str, usize)>,
+    episodes: &[EpisodeRecord],
+    config: &serde_json::Value,
+) -> Result<DatasetInfo, DatasetError> {
     let tmp = partial_dir(root);
     if !tmp.join(PARTIAL_MARKER).exists() {
         begin_dataset(root, config)?;
@@ -481,7 +479,8 @@ impl Dataset {
             }
             return Err(DatasetError::Missing { path: root.display().to_string() });
         }
-        let info: DatasetInfo = serde_json::from_str(&std::fs::read_to_string(&info_path).map_err(|e| io(&info_path, e))?).map_err(|e| fmt_err(&info_path, e))?;
+        let info: DatasetInfo =
+            serde_json::from_str(&std::fs::read_to_string(&info_path).map_err(|e| io(&info_path, e))?).map_err(|e| fmt_err(&info_path, e))?;
         let sp = root.join("meta/stats.json");
         let stats = serde_json::from_str(&std::fs::read_to_string(&sp).map_err(|e| io(&sp, e))?).map_err(|e| fmt_err(&sp, e))?;
 
@@ -535,10 +534,10 @@ impl Dataset {
         }
         let frames = rtg.len();
         if frames != info.total_frames || episodes.len() != info.total_episodes {
-            return Err(fmt_err(root, format!(
-                "info.json says {} episodes / {} frames, the tables hold {} / {}",
-                info.total_episodes, info.total_frames, episodes.len(), frames
-            )));
+            return Err(fmt_err(
+                root,
+                format!("info.json says {} episodes / {} frames, the tables hold {} / {}", info.total_episodes, info.total_frames, episodes.len(), frames),
+            ));
         }
         Ok(Self { root: root.to_path_buf(), info, stats, episodes, tasks, states, actions, rtg, rewards })
     }
@@ -616,7 +615,19 @@ mod tests {
             states: (0..len).map(|i| std::array::from_fn(|k| f(i, k))).collect(),
             goals: (0..len).map(|i| std::array::from_fn(|k| f(i, k + 100))).collect(),
             actions: (0..len).map(|i| std::array::from_fn(|k| f(i, k) - 0.5)).collect(),
-            rewards: (0..len).map(|i| if i + 1 == len { if success { 10.0 } else { -10.0 } } else { -0.1 }).collect(),
+            rewards: (0..len)
+                .map(|i| {
+                    if i + 1 == len {
+                        if success {
+                            10.0
+                        } else {
+                            -10.0
+                        }
+                    } else {
+                        -0.1
+                    }
+                })
+                .collect(),
             dones: (0..len).map(|i| i + 1 == len).collect(),
             images: None,
         }

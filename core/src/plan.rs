@@ -142,8 +142,7 @@ impl FromStr for PlanTuple {
         }
         let push: Direction = s[..open].parse()?;
         let inner = &s[open + 1..s.len() - 1];
-        let (object, structure) =
-            inner.rsplit_once(',').ok_or_else(|| format!("'{s}' is not a tuple: expected <object, structure>"))?;
+        let (object, structure) = inner.rsplit_once(',').ok_or_else(|| format!("'{s}' is not a tuple: expected <object, structure>"))?;
         let object = object.trim();
         if object.is_empty() {
             return Err(format!("'{s}' names no object"));

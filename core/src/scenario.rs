@@ -359,18 +359,17 @@ impl ScenarioSpec {
             let line = if message.starts_with("missing field") {
                 // The key is absent: point at its table (or line 1 for the top level).
                 let parent = key.rsplit_once('.').map(|(p, _)| p.to_string()).unwrap_or_default();
-                if parent.is_empty() { Some(1) } else { line_of_key(src, &parent) }
+                if parent.is_empty() {
+                    Some(1)
+                } else {
+                    line_of_key(src, &parent)
+                }
             } else {
                 inner.span().map(|s| line_at(src, s.start)).or_else(|| line_of_key(src, &key))
             };
             SpecError { file: file.to_string(), key, line, message }
         })?;
-        spec.validate().map_err(|(key, message)| SpecError {
-            file: file.to_string(),
-            line: line_of_key(src, &key),
-            key,
-            message,
-        })?;
+        spec.validate().map_err(|(key, message)| SpecError { file: file.to_string(), line: line_of_key(src, &key), key, message })?;
         Ok(spec)
     }
 
@@ -390,13 +389,25 @@ impl ScenarioSpec {
     /// Range checks, returning (key, message) of the first problem.
     fn validate(&self) -> Result<(), (String, String)> {
         fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
-            if v > 0.0 && v.is_finite() { Ok(()) } else { Err((key.to_string(), format!("must be > 0, got {v}"))) }
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err((key.to_string(), format!("must be > 0, got {v}")))
+            }
         }
         fn non_negative(key: &str, v: f64) -> Result<(), (String, String)> {
-            if v >= 0.0 && v.is_finite() { Ok(()) } else { Err((key.to_string(), format!("must be >= 0, got {v}"))) }
+            if v >= 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err((key.to_string(), format!("must be >= 0, got {v}")))
+            }
         }
         fn range(key: &str, r: [f64; 2]) -> Result<(), (String, String)> {
-            if r[0] <= r[1] { Ok(()) } else { Err((key.to_string(), format!("range [{}, {}] has lo > hi", r[0], r[1]))) }
+            if r[0] <= r[1] {
+                Ok(())
+            } else {
+                Err((key.to_string(), format!("range [{}, {}] has lo > hi", r[0], r[1])))
+            }
         }
         if self.name.trim().is_empty() {
             return Err(("name".into(), "must not be empty".into()));

@@ -76,7 +76,13 @@ pub fn load_into(dir: &Path, file: &str, cfg: &PolicyConfig, vars: &[(String, Va
     for (name, var) in vars {
         let t = tensors.remove(name).ok_or_else(|| CheckpointError::Missing { dir: dir.display().to_string(), name: name.clone(), method: method.clone() })?;
         if t.dims() != var.dims() {
-            return Err(CheckpointError::Shape { dir: dir.display().to_string(), name: name.clone(), method, expected: var.dims().to_vec(), found: t.dims().to_vec() });
+            return Err(CheckpointError::Shape {
+                dir: dir.display().to_string(),
+                name: name.clone(),
+                method,
+                expected: var.dims().to_vec(),
+                found: t.dims().to_vec(),
+            });
         }
         out.push(t);
     }

@@ -105,7 +105,11 @@ impl MinMax {
             .enumerate()
             .map(|(i, &v)| {
                 let (lo, hi) = (self.min[i % d], self.max[i % d]);
-                if hi - lo < 1e-4 { 0.0 } else { 2.0 * (v - lo) / (hi - lo) - 1.0 }
+                if hi - lo < 1e-4 {
+                    0.0
+                } else {
+                    2.0 * (v - lo) / (hi - lo) - 1.0
+                }
             })
             .collect()
     }
@@ -116,7 +120,11 @@ impl MinMax {
             .enumerate()
             .map(|(i, &v)| {
                 let (lo, hi) = (self.min[i % d], self.max[i % d]);
-                if hi - lo < 1e-4 { lo } else { (v + 1.0) / 2.0 * (hi - lo) + lo }
+                if hi - lo < 1e-4 {
+                    lo
+                } else {
+                    (v + 1.0) / 2.0 * (hi - lo) + lo
+                }
             })
             .collect()
     }

@@ -69,7 +69,9 @@ impl TransformerDenoiser {
             cond_pos_emb: vb.get_with_hints((1, n_cond, e), "cond_pos_emb", candle_nn::Init::Randn { mean: 0.0, stdev: 0.02 })?,
             cond_mlp1: linear(e, 4 * e, vb.pp("cond_encoder.0"))?,
             cond_mlp2: linear(4 * e, e, vb.pp("cond_encoder.2"))?,
-            layers: (0..cfg.net.n_layer).map(|i| DecoderLayer::new(e, cfg.net.n_head, cfg.net.p_drop_attn, vb.pp(format!("decoder.{i}")))).collect::<Result<_>>()?,
+            layers: (0..cfg.net.n_layer)
+                .map(|i| DecoderLayer::new(e, cfg.net.n_head, cfg.net.p_drop_attn, vb.pp(format!("decoder.{i}"))))
+                .collect::<Result<_>>()?,
             ln_f: LayerNorm::new(e, vb.pp("ln_f"))?,
             head: linear(e, cfg.action_dim, vb.pp("head"))?,
             n_emb: e,

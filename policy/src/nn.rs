@@ -304,7 +304,8 @@ mod tests {
             }
             // And the forward agrees with candle's conv1d.
             let reference = x.conv1d(&wvar.as_tensor().clone(), padding, stride, 1, 1).unwrap();
-            let ours = Conv1dP { weight: wvar.as_tensor().clone(), bias: Tensor::zeros(5, DType::F32, &dev).unwrap(), k: 3, stride, padding }.forward(&x).unwrap();
+            let ours =
+                Conv1dP { weight: wvar.as_tensor().clone(), bias: Tensor::zeros(5, DType::F32, &dev).unwrap(), k: 3, stride, padding }.forward(&x).unwrap();
             let d = (reference - ours).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
             assert!(d < 1e-5, "forward differs by {d}");
         }

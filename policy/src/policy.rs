@@ -151,8 +151,8 @@ impl Policy {
 /// Receding-horizon execution in closed loop: keeps the observation history and the
 /// return-to-go (decremented by the rewards received, Decision-Transformer style), samples a
 /// chunk when its queue is empty and executes T_a actions of it.
-pub struct Controller<'a> {
-    pub policy: &'a Policy,
+pub struct Controller {
+    pub policy: std::sync::Arc<Policy>,
     obs: VecDeque<Vec<f64>>,
     queue: VecDeque<Vec<f64>>,
     pub rtg: f64,
@@ -164,13 +164,13 @@ pub struct Controller<'a> {
     pub trace: bool,
 }
 
-impl<'a> Controller<'a> {
-    pub fn new(policy: &'a Policy, seed: u64) -> Self {
+impl Controller {
+    pub fn new(policy: std::sync::Arc<Policy>, seed: u64) -> Self {
         Self {
+            rtg: policy.meta.target_return,
             policy,
             obs: VecDeque::new(),
             queue: VecDeque::new(),
-            rtg: policy.meta.target_return,
             rng: ChaCha8Rng::seed_from_u64(seed),
             t: 0,
             hist: (vec![], vec![], vec![], vec![]),

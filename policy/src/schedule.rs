@@ -18,9 +18,7 @@ impl NoiseSchedule {
     /// β_i = min(1 − ᾱ((i+1)/T)/ᾱ(i/T), 0.999).
     pub fn squared_cosine(steps: usize) -> Self {
         let n = steps as f64;
-        let betas: Vec<f64> = (0..steps)
-            .map(|i| (1.0 - alpha_bar_fn((i + 1) as f64 / n) / alpha_bar_fn(i as f64 / n)).min(0.999))
-            .collect();
+        let betas: Vec<f64> = (0..steps).map(|i| (1.0 - alpha_bar_fn((i + 1) as f64 / n) / alpha_bar_fn(i as f64 / n)).min(0.999)).collect();
         let alphas: Vec<f64> = betas.iter().map(|b| 1.0 - b).collect();
         let mut alpha_bars = Vec::with_capacity(steps);
         let mut acc = 1.0;

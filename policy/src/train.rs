@@ -35,7 +35,11 @@ pub fn init_weights(vm: &VarMap, method: Method, seed: u64) -> Result<()> {
         let dims = shape.dims().to_vec();
         let n = shape.elem_count();
         let values: Vec<f32> = if dims.len() == 1 {
-            if name.ends_with("weight") { vec![1.0; n] } else { vec![0.0; n] }
+            if name.ends_with("weight") {
+                vec![1.0; n]
+            } else {
+                vec![0.0; n]
+            }
         } else if is_embedding(&name) || matches!(method, Method::Gcad | Method::Dpt | Method::Dt) {
             randn(&mut rng, n).into_iter().map(|v| v * 0.02).collect()
         } else {
@@ -62,7 +66,13 @@ pub fn batch_loss(cfg: &PolicyConfig, net: &Net, sched: &NoiseSchedule, data: &P
         Method::Gcad | Method::Dpt | Method::Dpc => {
             let (obs, act, rtg) = data.window_batch(rng, b, cfg.obs_horizon, cfg.pred_horizon, dev)?;
             let ks: Vec<usize> = (0..b).map(|_| rng.gen_range(0..sched.steps())).collect();
-            let (ca, cb): (Vec<f32>, Vec<f32>) = ks.iter().map(|&k| { let (a, c) = sched.coefficients(k); (a as f32, c as f32) }).unzip();
+            let (ca, cb): (Vec<f32>, Vec<f32>) = ks
+                .iter()
+                .map(|&k| {
+                    let (a, c) = sched.coefficients(k);
+                    (a as f32, c as f32)
+                })
+                .unzip();
             let eps = Tensor::from_vec(randn(rng, act.elem_count()), act.shape(), dev)?;
             let ca = Tensor::from_vec(ca, (b, 1, 1), dev)?;
             let cb = Tensor::from_vec(cb, (b, 1, 1), dev)?;
@@ -122,7 +132,13 @@ fn ema_decay(cfg: &PolicyConfig, step: usize) -> f64 {
 /// Trains `cfg.method` on `data` into the run directory `out`; `on_step(step, loss)`
 /// returns false to stop early (the last state is still saved). With `resume`, training
 /// continues from that checkpoint's raw weights, EMA and step (AdamW moments restart).
-pub fn train(cfg: &PolicyConfig, data: &Trajectories, out: &Path, resume: Option<&Path>, mut on_step: impl FnMut(usize, f64) -> bool) -> anyhow::Result<TrainReport> {
+pub fn train(
+    cfg: &PolicyConfig,
+    data: &Trajectories,
+    out: &Path,
+    resume: Option<&Path>,
+    mut on_step: impl FnMut(usize, f64) -> bool,
+) -> anyhow::Result<TrainReport> {
     cfg.validate().map_err(anyhow::Error::msg)?;
     if data.episodes.is_empty() {
         anyhow::bail!("no episodes to train on");

@@ -88,7 +88,11 @@ fn diffusion_keeps_both_modes_where_bc_averages_them() {
     let data = episodes(40, 10, 2, |i| (i % 2 == 0, 1.0));
     for method in [Method::Dpt, Method::Dpc, Method::Bc] {
         let out = tmp(&format!("modes-{}", method.as_str()));
-        let steps = match method { Method::Bc => 300, Method::Dpc => 1000, _ => 800 };
+        let steps = match method {
+            Method::Bc => 300,
+            Method::Dpc => 1000,
+            _ => 800,
+        };
         train(&cfg(method, steps), &data, &out, None, |_, _| true).unwrap();
         let p = Policy::load(&out.join("checkpoint"), Some(method)).unwrap();
         let m = sample_means(&p, 0.0, 40);
@@ -143,7 +147,7 @@ fn a_checkpoint_round_trip_gives_identical_actions_and_a_wrong_shape_is_refused(
     assert_eq!(sa.trace.len(), 11, "DDIM-10 trace holds A^K and every step");
     assert_eq!(sa.trace.last().unwrap().1, sa.chunk);
     // The controller executes T_a = 2 actions per sampled chunk.
-    let mut c = Controller::new(&a, 1);
+    let mut c = Controller::new(std::sync::Arc::new(a), 1);
     c.reset(None);
     let first = c.act(&obs[0], None).unwrap();
     assert_eq!(first.len(), ACT);

@@ -83,11 +83,7 @@ pub fn collect_episode(env: &mut Env, ep: &EpisodePlan, images: Option<(&mut Ren
 fn record(env: &Env, ep: &EpisodePlan, r: &Rollout, images: Option<Vec<Vec<u8>>>) -> EpisodeRecord {
     let to32 = |v: &[f64]| -> [f32; ObservationLayout::DIM] { std::array::from_fn(|i| v[i] as f32) };
     let states: Vec<_> = r.transitions.iter().map(|t| to32(&t.obs)).collect();
-    let goals = r
-        .transitions
-        .iter()
-        .map(|t| std::array::from_fn::<f32, GOAL_DIM, _>(|i| t.obs[ObservationLayout::GOAL_IN_OBJECT.start + i] as f32))
-        .collect();
+    let goals = r.transitions.iter().map(|t| std::array::from_fn::<f32, GOAL_DIM, _>(|i| t.obs[ObservationLayout::GOAL_IN_OBJECT.start + i] as f32)).collect();
     EpisodeRecord {
         meta: EpisodeMeta {
             episode_index: ep.index,

@@ -21,10 +21,7 @@ pub fn world_axis(camera: &CameraSpec, dir: Direction) -> Vector3<f64> {
 /// The direction whose world axis is closest to a horizontal world vector.
 pub fn nearest_direction(camera: &CameraSpec, v: &Vector3<f64>) -> Direction {
     let h = Vector3::new(v.x, v.y, 0.0);
-    *Direction::ALL
-        .iter()
-        .max_by(|a, b| world_axis(camera, **a).dot(&h).total_cmp(&world_axis(camera, **b).dot(&h)))
-        .unwrap()
+    *Direction::ALL.iter().max_by(|a, b| world_axis(camera, **a).dot(&h).total_cmp(&world_axis(camera, **b).dot(&h))).unwrap()
 }
 
 #[cfg(test)]

@@ -125,18 +125,7 @@ impl Env {
         let world = World::new(cfg.spec, cfg.robot, object)?;
         let nv = world.model().ffi().nv as usize;
         let osc = Osc::new(OscGains::from_spec(&world.spec.controller), nv);
-        Ok(Self {
-            world,
-            osc,
-            plan,
-            grasp: None,
-            seed: 0,
-            step_count: 0,
-            done: false,
-            episode_return: 0.0,
-            q_start: [0.0; 7],
-            start_ik_error: 0.0,
-        })
+        Ok(Self { world, osc, plan, grasp: None, seed: 0, step_count: 0, done: false, episode_return: 0.0, q_start: [0.0; 7], start_ik_error: 0.0 })
     }
 
     pub fn spec(&self) -> &ScenarioSpec {
@@ -216,12 +205,7 @@ impl Env {
         let local = obj.rot.inverse() * w_side;
         let (dir_obj, extent) = match spec.object.shape {
             Shape::Box => {
-                let cands = [
-                    (Vector3::x(), half.x),
-                    (-Vector3::x(), half.x),
-                    (Vector3::y(), half.y),
-                    (-Vector3::y(), half.y),
-                ];
+                let cands = [(Vector3::x(), half.x), (-Vector3::x(), half.x), (Vector3::y(), half.y), (-Vector3::y(), half.y)];
                 *cands.iter().max_by(|a, b| a.0.dot(&local).total_cmp(&b.0.dot(&local))).unwrap()
             }
             Shape::Cylinder => (Vector3::new(local.x, local.y, 0.0).normalize(), half.x),

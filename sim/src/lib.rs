@@ -4,8 +4,8 @@
 pub mod collect;
 pub mod directions;
 pub mod env;
-pub mod expert;
 pub mod error;
+pub mod expert;
 pub mod ik;
 pub mod osc;
 pub mod raw;

@@ -226,14 +226,14 @@ pub fn scene_xml(spec: &ScenarioSpec, obj: &ObjectParams) -> String {
 
 fn robot_spec(robot: &RobotSource) -> Result<MjSpec, SimError> {
     match robot {
-        RobotSource::Builtin => MjSpec::from_xml_string(BUILTIN_PANDA)
-            .map_err(|e| SimError::Robot { path: "built-in panda.xml".into(), message: e.to_string() }),
+        RobotSource::Builtin => {
+            MjSpec::from_xml_string(BUILTIN_PANDA).map_err(|e| SimError::Robot { path: "built-in panda.xml".into(), message: e.to_string() })
+        }
         RobotSource::External(p) => {
             if !p.is_file() {
                 return Err(SimError::Robot { path: p.display().to_string(), message: "no such file".into() });
             }
-            let mut s = MjSpec::from_xml(p)
-                .map_err(|e| SimError::Robot { path: p.display().to_string(), message: e.to_string() })?;
+            let mut s = MjSpec::from_xml(p).map_err(|e| SimError::Robot { path: p.display().to_string(), message: e.to_string() })?;
             // Menagerie's Panda has no TCP site: add one between the finger-tip pads.
             if s.site("tcp").is_none() {
                 let hand = s.body_mut("hand").ok_or_else(|| SimError::Robot {
@@ -251,20 +251,17 @@ fn robot_spec(robot: &RobotSource) -> Result<MjSpec, SimError> {
 pub fn compile(spec: &ScenarioSpec, robot: &RobotSource, obj: &ObjectParams) -> Result<(MjModel, Indices), SimError> {
     let mut scene = MjSpec::from_xml_string(&scene_xml(spec, obj)).map_err(|e| SimError::Compile(e.to_string()))?;
     let mut robot_spec = robot_spec(robot)?;
-    scene
-        .world_body_mut()
-        .attach_by_deep_copy(&mut robot_spec, ROBOT_PREFIX, "")
-        .map_err(|e| SimError::Compile(format!("attaching the robot: {e}")))?;
+    scene.world_body_mut().attach_by_deep_copy(&mut robot_spec, ROBOT_PREFIX, "").map_err(|e| SimError::Compile(format!("attaching the robot: {e}")))?;
     let mut model = scene.compile().map_err(|e| SimError::Compile(e.to_string()))?;
     let idx = index_and_convert(&mut model, spec, robot)?;
     Ok((model, idx))
 }
 
 fn id(model: &MjModel, kind: MjtObjBase, name: &str, robot: &RobotSource) -> Result<usize, SimError> {
-    model.name_to_id(kind, name).or_else(|| model.name_to_id(kind, &format!("{ROBOT_PREFIX}{name}"))).ok_or_else(|| SimError::Robot {
-        path: robot.describe(),
-        message: format!("no {kind:?} named '{name}' (expected a Panda with Menagerie's names)"),
-    })
+    model
+        .name_to_id(kind, name)
+        .or_else(|| model.name_to_id(kind, &format!("{ROBOT_PREFIX}{name}")))
+        .ok_or_else(|| SimError::Robot { path: robot.describe(), message: format!("no {kind:?} named '{name}' (expected a Panda with Menagerie's names)") })
 }
 
 /// Finds every id we use and converts the actuators: arm → torque motors, gripper → stiff
@@ -283,16 +280,8 @@ fn index_and_convert(model: &mut MjModel, spec: &ScenarioSpec, robot: &RobotSour
     let object_geom = id(model, mjOBJ_GEOM, "object", robot)?;
     let object_joint = id(model, mjOBJ_JOINT, "object_joint", robot)?;
     let table_geom = id(model, mjOBJ_GEOM, "table", robot)?;
-    let wall_geoms = spec
-        .walls
-        .iter()
-        .map(|w| id(model, mjOBJ_GEOM, &format!("wall_{}", w.name), robot))
-        .collect::<Result<Vec<_>, _>>()?;
-    let cameras = spec
-        .cameras
-        .iter()
-        .map(|c| id(model, mjOBJ_CAMERA, &c.name, robot).map(|i| (c.name.clone(), i)))
-        .collect::<Result<Vec<_>, _>>()?;
+    let wall_geoms = spec.walls.iter().map(|w| id(model, mjOBJ_GEOM, &format!("wall_{}", w.name), robot)).collect::<Result<Vec<_>, _>>()?;
+    let cameras = spec.cameras.iter().map(|c| id(model, mjOBJ_CAMERA, &c.name, robot).map(|i| (c.name.clone(), i))).collect::<Result<Vec<_>, _>>()?;
 
     let nu = model.ffi().nu as usize;
     let ngeom = model.ffi().ngeom as usize;
@@ -324,11 +313,7 @@ fn index_and_convert(model: &mut MjModel, spec: &ScenarioSpec, robot: &RobotSour
         let is_tendon = trntype[a] == mjtTrn::mjTRN_TENDON as i32;
         if is_joint {
             if let Some(k) = arm_joint.iter().position(|&j| j == target) {
-                let lim = if forcelimited[a] {
-                    [forcerange[2 * a], forcerange[2 * a + 1]]
-                } else {
-                    [-PANDA_TORQUE_LIMITS[k], PANDA_TORQUE_LIMITS[k]]
-                };
+                let lim = if forcelimited[a] { [forcerange[2 * a], forcerange[2 * a + 1]] } else { [-PANDA_TORQUE_LIMITS[k], PANDA_TORQUE_LIMITS[k]] };
                 gaintype[a] = mjtGain::mjGAIN_FIXED as i32;
                 biastype[a] = mjtBias::mjBIAS_NONE as i32;
                 gainprm[10 * a..10 * a + 10].fill(0.0);
@@ -360,10 +345,8 @@ fn index_and_convert(model: &mut MjModel, spec: &ScenarioSpec, robot: &RobotSour
     if let Some(k) = arm_act.iter().position(|&a| a == usize::MAX) {
         return Err(SimError::Robot { path: robot.describe(), message: format!("no actuator drives joint{}", k + 1) });
     }
-    let gripper_act = gripper_act.ok_or_else(|| SimError::Robot {
-        path: robot.describe(),
-        message: "no actuator drives the fingers (tendon 'split' or finger_joint1/2)".into(),
-    })?;
+    let gripper_act = gripper_act
+        .ok_or_else(|| SimError::Robot { path: robot.describe(), message: "no actuator drives the fingers (tendon 'split' or finger_joint1/2)".into() })?;
     let friction = unsafe { view_mut(m.geom_friction, ngeom, 3) };
     for g in 0..ngeom {
         let b = geom_body[g];

@@ -3,7 +3,7 @@
 
 use dexdiff_core::{Direction, PlanTuple, Pose, Structure};
 use dexdiff_sim::expert::{rollout, NoiseConfig};
-use dexdiff_sim::render::{project, Renderer, View};
+use dexdiff_sim::render::{project, CameraModel, Renderer, View};
 use dexdiff_sim::world::GRIPPER_OPEN;
 use dexdiff_sim::{scenarios, Env, EnvConfig, RobotSource};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
@@ -75,7 +75,10 @@ fn the_goal_grasp_pose_follows_a_rotated_and_tilted_object() {
     assert!((local.pos - Vector3::new(0.0, 0.075 - 0.03, 0.0)).norm() < 0.02, "{:?}", local.pos);
     let start = e.object_pose();
     for (yaw, tilt) in [(0.5f64, 0.0f64), (0.3, 0.7), (-1.0, 1.4)] {
-        let pose = Pose::new(start.pos + Vector3::new(0.02, -0.01, 0.05), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw) * UnitQuaternion::from_euler_angles(tilt, 0.0, 0.0));
+        let pose = Pose::new(
+            start.pos + Vector3::new(0.02, -0.01, 0.05),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw) * UnitQuaternion::from_euler_angles(tilt, 0.0, 0.0),
+        );
         e.set_object_pose(&pose);
         let goal = e.goal_pose_world();
         let expect_pos = pose.transform_point(&local.pos);
@@ -170,4 +173,40 @@ fn a_bad_spec_file_is_refused_with_its_name_key_and_line() {
     assert!(e.to_string().contains("bad.toml"), "{e}");
     let e = scenarios::load("no-such-scene").unwrap_err();
     assert!(e.message.contains("built-in: basic, empty, broad, surround"), "{e}");
+}
+
+#[test]
+fn the_orbit_camera_model_matches_what_the_renderer_draws() {
+    // The studio draws overlays (goal pose, object frame, gripper path) with this model, for
+    // the fixed cameras and for the free camera the user orbits with the mouse.
+    let mut e = env("basic");
+    e.reset(3).unwrap();
+    let (w, h) = (240, 180);
+    let mut r = Renderer::new(e.world.model(), w, h).unwrap();
+    let obj = e.object_pose();
+    let half = e.object_params().half_extents();
+    let top = obj.pos + Vector3::new(0.0, 0.0, half.z);
+    let is_book = |p: [u8; 3]| p[0] > 120 && (p[1] as u32) < 90 && (p[2] as u32) < 90;
+    for (azimuth, elevation) in [(180.0, -35.0), (120.0, -60.0), (-150.0, -20.0)] {
+        let view = View::Orbit { lookat: [obj.pos.x, obj.pos.y, obj.pos.z], azimuth, elevation, distance: 1.2 };
+        r.set_view(e.world.model(), view);
+        let img = r.render(&mut e.world.data).unwrap();
+        let cam = CameraModel::of_view(e.world.model(), &e.world.data, view);
+        // The look-at point projects to the image centre, and the book's top is book-coloured.
+        let (cu, cv) = cam.project(w, h, &obj.pos).unwrap();
+        assert!((cu - w as f64 / 2.0).abs() < 0.5 && (cv - h as f64 / 2.0).abs() < 0.5, "({cu}, {cv})");
+        let (u, v) = cam.project(w, h, &top).unwrap();
+        assert!(
+            is_book(img.pixel(u as usize, v as usize)),
+            "az {azimuth} el {elevation}: pixel at ({u:.0}, {v:.0}) is {:?}",
+            img.pixel(u as usize, v as usize)
+        );
+        // A point 40 cm beside the book along the image's right axis lands well to the right.
+        let (u2, _) = cam.project(w, h, &(obj.pos + cam.mat.column(0) * 0.4)).unwrap();
+        assert!(u2 > u + 20.0, "{u2} vs {u}");
+    }
+    // The fixed camera's model agrees with the spec's camera.
+    let id = e.world.idx.camera("front").unwrap();
+    let cam = CameraModel::of_view(e.world.model(), &e.world.data, View::Fixed(id));
+    assert_eq!(cam.fovy_deg, e.spec().camera("front").unwrap().fovy);
 }

@@ -72,7 +72,10 @@ pub fn sim(scenario: &str, actions: usize, frames: usize) -> anyhow::Result<SimB
 pub fn print_sim(b: &SimBench) {
     println!("| what | value |");
     println!("|---|---|");
-    println!("| env steps/s on `{}` ({} Hz, {} substeps/action, random actions) | {:.2} ({:.1} ms/step) |", b.scenario, b.control_hz, b.substeps_per_action, b.env_steps_per_s, b.env_step_ms);
+    println!(
+        "| env steps/s on `{}` ({} Hz, {} substeps/action, random actions) | {:.2} ({:.1} ms/step) |",
+        b.scenario, b.control_hz, b.substeps_per_action, b.env_steps_per_s, b.env_step_ms
+    );
     println!("| physics + OSC per substep | {:.1} µs |", b.osc_substep_us);
     println!("| bare mj_step per substep | {:.1} µs |", b.bare_substep_us);
     println!("| ratio (target ≤ 1.3) | {:.2} |", b.osc_over_bare);

@@ -50,6 +50,13 @@ impl CollectReport {
     }
 }
 
+/// "CAMERA:SIZE" (e.g. "front:96") → ("front", 96).
+pub fn parse_images(s: &str) -> anyhow::Result<(String, usize)> {
+    let (cam, size) = s.split_once(':').ok_or_else(|| anyhow::anyhow!("--images takes CAMERA:SIZE, e.g. front:96"))?;
+    let size = size.parse().map_err(|_| anyhow::anyhow!("--images: '{size}' is not a size in pixels"))?;
+    Ok((cam.to_string(), size))
+}
+
 pub fn run(cfg: &CollectConfig, progress: &dyn Progress) -> anyhow::Result<CollectReport> {
     let spec = scenarios::load(&cfg.scenario)?;
     let t0 = std::time::Instant::now();

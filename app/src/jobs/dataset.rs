@@ -64,7 +64,16 @@ pub fn inspect(root: &Path) -> anyhow::Result<DatasetReport> {
 }
 
 pub fn print(r: &DatasetReport) {
-    println!("dataset {} (scene {}): {} episodes, {} frames at {} fps, {:.1}% successes{}", r.root, r.scene, r.episodes, r.frames, r.fps, 100.0 * r.success_rate, r.images.as_ref().map(|i| format!(", images {i}")).unwrap_or_default());
+    println!(
+        "dataset {} (scene {}): {} episodes, {} frames at {} fps, {:.1}% successes{}",
+        r.root,
+        r.scene,
+        r.episodes,
+        r.frames,
+        r.fps,
+        100.0 * r.success_rate,
+        r.images.as_ref().map(|i| format!(", images {i}")).unwrap_or_default()
+    );
     println!("{:<24} {:>8} {:>9} {:>12}", "strategy", "episodes", "successes", "mean return");
     for s in &r.strategies {
         println!("{:<24} {:>8} {:>9} {:>12.3}", s.strategy, s.episodes, s.successes, s.mean_return);

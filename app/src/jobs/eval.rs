@@ -8,6 +8,7 @@ use dexdiff_sim::collect::EVAL_SEED_BASE;
 use dexdiff_sim::{scenarios, Env, EnvConfig, EpisodeInfo, RobotSource};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
+use std::sync::Arc;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EvalJob {
@@ -22,6 +23,9 @@ pub struct EvalJob {
     pub shard: (usize, usize),
     /// Override the checkpoint's sampler ("ddpm" or "ddim") and its number of steps.
     pub sampler: Option<(String, usize)>,
+    /// Write the report (every episode's record) here as JSON, the job's config beside it.
+    #[serde(default)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -40,6 +44,23 @@ pub struct EvalReport {
     pub episodes_per_s: f64,
 }
 
+/// "i/n" → (i, n) with i < n.
+pub fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
+    s.split_once('/')
+        .and_then(|(i, n)| Some((i.trim().parse().ok()?, n.trim().parse().ok()?)))
+        .filter(|(i, n): &(usize, usize)| *n > 0 && i < n)
+        .ok_or_else(|| anyhow::anyhow!("--shard takes i/n with i < n, e.g. 0/4 (got '{s}')"))
+}
+
+/// A run directory or its checkpoint folder → the checkpoint folder.
+pub fn checkpoint_dir(p: PathBuf) -> PathBuf {
+    if p.join("checkpoint").is_dir() {
+        p.join("checkpoint")
+    } else {
+        p
+    }
+}
+
 /// Wilson score interval at 95% for k successes out of n.
 pub fn wilson(k: usize, n: usize) -> (f64, f64) {
     if n == 0 {
@@ -54,6 +75,10 @@ pub fn wilson(k: usize, n: usize) -> (f64, f64) {
 }
 
 pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport> {
+    // Batch-1 inference gains nothing from threads inside candle; the workers are the parallelism.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
     let spec = scenarios::load(&job.scenario)?;
     let plan: PlanTuple = match &job.plan {
         Some(p) => p.parse().map_err(anyhow::Error::msg)?,
@@ -68,14 +93,14 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
         indices.len(),
         job.threads,
         progress,
-        || -> anyhow::Result<(Env, Policy)> {
+        || -> anyhow::Result<(Env, Arc<Policy>)> {
             let mut policy = Policy::load(&job.checkpoint, None)?;
             if let Some((s, n)) = &job.sampler {
                 policy.cfg.sampler = s.clone();
                 policy.cfg.inference_steps = *n;
                 policy.cfg.validate().map_err(anyhow::Error::msg)?;
             }
-            Ok((Env::new(EnvConfig { spec: spec.clone(), robot: RobotSource::Builtin })?, policy))
+            Ok((Env::new(EnvConfig { spec: spec.clone(), robot: RobotSource::Builtin })?, Arc::new(policy)))
         },
         |(env, policy), k| -> anyhow::Result<EpisodeInfo> {
             let e = indices[k];
@@ -86,7 +111,7 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
     progress.finish();
     let successes = episodes.iter().filter(|e| e.success).count();
     let wall = t0.elapsed().as_secs_f64();
-    Ok(EvalReport {
+    let report = EvalReport {
         scenario: spec.name.clone(),
         method,
         checkpoint: job.checkpoint.clone(),
@@ -98,13 +123,21 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
         wall_time_s: wall,
         episodes_per_s: episodes.len() as f64 / wall,
         episodes,
-    })
+    };
+    if let Some(path) = &job.out {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)?;
+        std::fs::write(path.with_extension("config.json"), serde_json::to_string_pretty(job)?)?;
+    }
+    Ok(report)
 }
 
 /// One closed-loop episode of `policy` executing `plan`.
-pub fn rollout(env: &mut Env, policy: &Policy, plan: &PlanTuple, seed: u64) -> anyhow::Result<EpisodeInfo> {
+pub fn rollout(env: &mut Env, policy: &Arc<Policy>, plan: &PlanTuple, seed: u64) -> anyhow::Result<EpisodeInfo> {
     let mut obs = env.reset_with_plan(seed, plan.clone())?;
-    let mut ctl = Controller::new(policy, seed);
+    let mut ctl = Controller::new(policy.clone(), seed);
     ctl.reset(None);
     let mut prev = None;
     loop {

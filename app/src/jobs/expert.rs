@@ -4,7 +4,7 @@ use super::{parallel_map, Progress};
 use dexdiff_core::PlanTuple;
 use dexdiff_sim::expert::{rollout, NoiseConfig};
 use dexdiff_sim::{scenarios, Env, EnvConfig, RobotSource};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 #[derive(Debug, Serialize)]
@@ -42,9 +42,20 @@ impl ExpertReport {
     }
 }
 
-pub fn run(scenario: &str, plan: Option<&str>, seeds: usize, first_seed: u64, threads: usize, progress: &dyn Progress) -> anyhow::Result<ExpertReport> {
-    let spec = scenarios::load(scenario)?;
-    let plan: PlanTuple = match plan {
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ExpertJob {
+    pub scenario: String,
+    /// A plan tuple such as "left<book, wall>" (default: the scene's optimal plan).
+    pub plan: Option<String>,
+    pub seeds: usize,
+    pub first_seed: u64,
+    pub threads: usize,
+}
+
+pub fn run(job: &ExpertJob, progress: &dyn Progress) -> anyhow::Result<ExpertReport> {
+    let (seeds, first_seed) = (job.seeds, job.first_seed);
+    let spec = scenarios::load(&job.scenario)?;
+    let plan: PlanTuple = match &job.plan {
         Some(p) => p.parse().map_err(|e: String| anyhow::anyhow!(e))?,
         None => dexdiff_sim::env::default_plan(&spec),
     };
@@ -52,7 +63,7 @@ pub fn run(scenario: &str, plan: Option<&str>, seeds: usize, first_seed: u64, th
     progress.start("expert", seeds as u64);
     let results = parallel_map(
         seeds,
-        threads,
+        job.threads,
         progress,
         || Env::new(EnvConfig { spec: spec.clone(), robot: RobotSource::Builtin }),
         |env, i| rollout(env, &plan, NoiseConfig::NONE, first_seed + i as u64),

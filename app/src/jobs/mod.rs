@@ -1,5 +1,6 @@
 //! Jobs: plain functions (config in, report out, progress to a sink) shared by the headless
-//! CLI and, later, the GUI's worker threads.
+//! CLI and the GUI's worker threads. [`JobSpec`] names every long job with its config, so
+//! both faces start them the same way and get the same [`JobOutput`].
 
 pub mod bench;
 pub mod collect;
@@ -10,8 +11,86 @@ pub mod scenes;
 pub mod sim;
 pub mod train;
 
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+
+/// A long-running job and its config: what the CLI parses and the GUI's forms build.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(tag = "job", rename_all = "lowercase")]
+pub enum JobSpec {
+    Sim(sim::SimConfig),
+    Expert(expert::ExpertJob),
+    Collect(collect::CollectConfig),
+    Train(train::TrainJob),
+    Eval(eval::EvalJob),
+}
+
+/// What a finished job reports: one line for people, the full report as JSON, and the
+/// files and folders it wrote.
+#[derive(Debug, Clone, Serialize)]
+pub struct JobOutput {
+    pub summary: String,
+    /// Further lines worth showing under the summary (e.g. failed seeds).
+    pub details: Vec<String>,
+    pub report: serde_json::Value,
+    pub outputs: Vec<PathBuf>,
+}
+
+impl JobSpec {
+    pub fn name(&self) -> &'static str {
+        match self {
+            JobSpec::Sim(_) => "sim",
+            JobSpec::Expert(_) => "expert",
+            JobSpec::Collect(_) => "collect",
+            JobSpec::Train(_) => "train",
+            JobSpec::Eval(_) => "eval",
+        }
+    }
+
+    /// A short description of the job's subject for lists ("train gcad → runs/x").
+    pub fn title(&self) -> String {
+        match self {
+            JobSpec::Sim(c) => format!("sim {} seed {} ({:?})", c.scenario, c.seed, c.policy),
+            JobSpec::Expert(j) => format!("expert {} × {} seeds", j.scenario, j.seeds),
+            JobSpec::Collect(c) => format!("collect {} × {} → {}", c.scenario, c.episodes, c.out.display()),
+            JobSpec::Train(t) => format!("train {} on {} → {}", t.method.as_str(), t.data.display(), t.out.display()),
+            JobSpec::Eval(e) => format!("eval {} on {} × {}", e.checkpoint.display(), e.scenario, e.episodes),
+        }
+    }
+
+    pub fn run(&self, progress: &dyn Progress) -> anyhow::Result<JobOutput> {
+        fn out<R: Serialize>(summary: String, details: Vec<String>, r: &R, outputs: Vec<PathBuf>) -> anyhow::Result<JobOutput> {
+            Ok(JobOutput { summary, details, report: serde_json::to_value(r)?, outputs })
+        }
+        match self {
+            JobSpec::Sim(c) => {
+                let r = sim::run(c, progress)?;
+                let files = r.render.iter().flat_map(|p| [p.clone(), p.with_extension("config.json")]).collect();
+                out(r.summary(), vec![], &r, files)
+            }
+            JobSpec::Expert(j) => {
+                let r = expert::run(j, progress)?;
+                let details = r.failures.iter().map(|(phase, seeds)| format!("failed in {phase}: seeds {seeds:?}")).collect();
+                out(r.summary(), details, &r, vec![])
+            }
+            JobSpec::Collect(c) => {
+                let r = collect::run(c, progress)?;
+                out(r.summary(), vec![], &r, vec![r.out.clone()])
+            }
+            JobSpec::Train(t) => {
+                let r = train::run(t, progress)?;
+                out(train::summary(&r), vec![], &r, vec![t.out.clone()])
+            }
+            JobSpec::Eval(e) => {
+                let r = eval::run(e, progress)?;
+                let files = e.out.iter().flat_map(|p| [p.clone(), p.with_extension("config.json")]).collect();
+                out(eval::summary(&r), vec![], &r, files)
+            }
+        }
+    }
+}
 
 /// Where a job reports progress; it can also ask whether it was cancelled.
 pub trait Progress: Send + Sync {
@@ -44,9 +123,7 @@ impl Progress for TerminalProgress {
     fn start(&self, what: &str, total: u64) {
         let bar = indicatif::ProgressBar::new(total);
         bar.set_style(
-            indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:40}] {pos}/{len} {msg} ({elapsed}, eta {eta})")
-                .unwrap()
-                .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:40}] {pos}/{len} {msg} ({elapsed}, eta {eta})").unwrap().progress_chars("=> "),
         );
         bar.set_prefix(what.to_string());
         *self.bar.lock().unwrap() = Some(bar);

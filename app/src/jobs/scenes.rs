@@ -44,9 +44,6 @@ pub fn print_table(facts: &[SceneFacts]) {
     println!("{:<10} {:>7} {:>4} {:<16} {:<22} {:<20} description", "scene", "horizon", "Hz", "object", "walls", "optimal plan");
     for f in facts {
         let walls = if f.walls.is_empty() { "none".to_string() } else { f.walls.join(",") };
-        println!(
-            "{:<10} {:>7} {:>4} {:<16} {:<22} {:<20} {}",
-            f.name, f.horizon, f.control_hz, f.object, walls, f.optimal_plan, f.description
-        );
+        println!("{:<10} {:>7} {:>4} {:<16} {:<22} {:<20} {}", f.name, f.horizon, f.control_hz, f.object, walls, f.optimal_plan, f.description);
     }
 }

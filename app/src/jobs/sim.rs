@@ -112,15 +112,14 @@ pub fn run(cfg: &SimConfig, progress: &dyn Progress) -> anyhow::Result<SimReport
         None => env.current_errors(),
     };
     if let Some(path) = &cfg.render {
-        let cam = env
-            .world
-            .idx
-            .camera(&cfg.camera)
-            .ok_or_else(|| anyhow::anyhow!("no camera '{}' in {} (cameras: {:?})", cfg.camera, env.spec().name, env.world.idx.cameras.iter().map(|c| &c.0).collect::<Vec<_>>()))?;
+        let cam = env.world.idx.camera(&cfg.camera).ok_or_else(|| {
+            anyhow::anyhow!("no camera '{}' in {} (cameras: {:?})", cfg.camera, env.spec().name, env.world.idx.cameras.iter().map(|c| &c.0).collect::<Vec<_>>())
+        })?;
         let mut r = Renderer::new(env.world.model(), cfg.width, cfg.height)?;
         r.set_view(env.world.model(), View::Fixed(cam));
         let img = r.render(&mut env.world.data)?;
         img.save_png(path)?;
+        std::fs::write(path.with_extension("config.json"), serde_json::to_string_pretty(cfg)?)?;
     }
     Ok(SimReport {
         scenario: env.spec().name.clone(),

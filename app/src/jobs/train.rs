@@ -24,7 +24,8 @@ pub struct TrainJob {
 }
 
 pub fn config_for(job: &TrainJob) -> anyhow::Result<PolicyConfig> {
-    let mut cfg = PolicyConfig::preset(job.method, &job.preset, dexdiff_core::ObservationLayout::DIM, dexdiff_core::obs::ActionLayout::DIM).map_err(anyhow::Error::msg)?;
+    let mut cfg = PolicyConfig::preset(job.method, &job.preset, dexdiff_core::ObservationLayout::DIM, dexdiff_core::obs::ActionLayout::DIM)
+        .map_err(anyhow::Error::msg)?;
     if let Some(s) = job.steps {
         cfg.train.steps = s;
         cfg.train.warmup_steps = cfg.train.warmup_steps.min(s / 10 + 1);
@@ -52,7 +53,11 @@ pub fn run(job: &TrainJob, progress: &dyn Progress) -> anyhow::Result<TrainRepor
     let ds = Dataset::open(&job.data)?;
     let data = Trajectories::from_dataset(&ds, job.strategy.as_deref());
     if data.episodes.is_empty() {
-        anyhow::bail!("{}: no episodes{}", job.data.display(), job.strategy.as_ref().map(|s| format!(" with strategy {s} (it has: {})", ds.tasks.join(", "))).unwrap_or_default());
+        anyhow::bail!(
+            "{}: no episodes{}",
+            job.data.display(),
+            job.strategy.as_ref().map(|s| format!(" with strategy {s} (it has: {})", ds.tasks.join(", "))).unwrap_or_default()
+        );
     }
     let cfg = config_for(job)?;
     std::fs::create_dir_all(&job.out)?;

@@ -68,7 +68,11 @@ struct Stalling {
 impl Expert for Stalling {
     fn act(&mut self, env: &Env) -> [f64; 6] {
         self.steps += 1;
-        if self.steps > self.stall_at { [0.0; 6] } else { self.inner.act(env) }
+        if self.steps > self.stall_at {
+            [0.0; 6]
+        } else {
+            self.inner.act(env)
+        }
     }
 
     fn phase(&self) -> &'static str {
@@ -105,7 +109,11 @@ pub fn rot_error(env: &Env, target_rot: &Matrix3<f64>) -> f64 {
 /// symmetric), the one closer to the current TCP orientation.
 pub fn nearest_symmetric(env: &Env, rot: &Matrix3<f64>) -> Matrix3<f64> {
     let flip = rot * Rotation3::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI).matrix();
-    if rot_error(env, rot) <= rot_error(env, &flip) { *rot } else { flip }
+    if rot_error(env, rot) <= rot_error(env, &flip) {
+        *rot
+    } else {
+        flip
+    }
 }
 
 /// The action towards the goal grasp pose (whichever of its two symmetric orientations is
@@ -121,7 +129,11 @@ pub fn object_axis_along(obj: &Pose, u: &Vector3<f64>) -> Vector3<f64> {
     let cands = [obj.axis(0), -obj.axis(0), obj.axis(1), -obj.axis(1)];
     let best = cands.iter().max_by(|a, b| a.dot(u).total_cmp(&b.dot(u))).unwrap();
     let h = Vector3::new(best.x, best.y, 0.0);
-    if h.norm() < 1e-6 { *u } else { h.normalize() }
+    if h.norm() < 1e-6 {
+        *u
+    } else {
+        h.normalize()
+    }
 }
 
 /// Footprint corners of the object in the world (box: 4 corners; cylinder: 16 rim points).
@@ -129,10 +141,9 @@ pub fn footprint(env: &Env) -> Vec<Vector3<f64>> {
     let obj = env.object_pose();
     let h = env.object_params().half_extents();
     match env.spec().object.shape {
-        dexdiff_core::scenario::Shape::Box => [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)]
-            .iter()
-            .map(|(sx, sy)| obj.transform_point(&Vector3::new(sx * h.x, sy * h.y, 0.0)))
-            .collect(),
+        dexdiff_core::scenario::Shape::Box => {
+            [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)].iter().map(|(sx, sy)| obj.transform_point(&Vector3::new(sx * h.x, sy * h.y, 0.0))).collect()
+        }
         dexdiff_core::scenario::Shape::Cylinder => (0..16)
             .map(|k| {
                 let t = k as f64 / 16.0 * std::f64::consts::TAU;

@@ -48,14 +48,7 @@ impl WallExpert {
             Mistake::HighLift => 40.0f64.to_radians(),
             _ => RELEASE_TILT_DEG.to_radians(),
         };
-        Self {
-            u,
-            phase: Phase::High,
-            phase_steps: 0,
-            axis: None,
-            release_tilt,
-            skip_push: noise.mistake == Mistake::EarlyLift,
-        }
+        Self { u, phase: Phase::High, phase_steps: 0, axis: None, release_tilt, skip_push: noise.mistake == Mistake::EarlyLift }
     }
 
     fn next(&mut self, p: Phase) {

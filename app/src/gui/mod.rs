@@ -1,0 +1,396 @@
+//! The studio window (eframe/egui, wgpu renderer). Structure after egui's demo app: the
+//! persisted [`StudioState`] is apart from runtime resources (job threads, the rollout
+//! worker, textures); panels draw from state and return [`Command`]s that run after the frame.
+
+pub mod job_runner;
+pub mod jobs_panel;
+pub mod rollout;
+pub mod rollout_panel;
+
+use crate::jobs::JobSpec;
+use job_runner::JobRunner;
+use rollout::{RolloutCommand, RolloutSession};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+/// The side bar's panels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Panel {
+    Rollout,
+    Jobs,
+}
+
+impl Panel {
+    pub const ALL: [Panel; 2] = [Panel::Rollout, Panel::Jobs];
+    pub fn label(self) -> &'static str {
+        match self {
+            Panel::Rollout => "Rollout",
+            Panel::Jobs => "Jobs",
+        }
+    }
+}
+
+/// Where a file or folder picked in a dialog goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FileTarget {
+    RolloutSpec,
+    RolloutCheckpoint,
+    JobData,
+    JobCheckpoint,
+}
+
+/// Side effects a panel asks for; they run after the frame.
+#[derive(Debug, Clone)]
+pub enum Command {
+    ShowPanel(Panel),
+    Rollout(RolloutCommand),
+    StartJob(JobSpec),
+    CancelJob(usize),
+    PickFile(FileTarget),
+    PickFolder(FileTarget),
+    ToggleHelp,
+    ToggleTheme,
+}
+
+/// Everything that survives a restart (eframe persistence).
+#[derive(Clone, Serialize, Deserialize)]
+#[serde(default)]
+pub struct StudioState {
+    pub panel: Panel,
+    pub dark: bool,
+    pub rollout: rollout_panel::RolloutPanel,
+    pub jobs: jobs_panel::JobsPanel,
+    /// The size the MuJoCo viewport renders at.
+    pub render_size: (usize, usize),
+}
+
+impl Default for StudioState {
+    fn default() -> Self {
+        Self { panel: Panel::Rollout, dark: true, rollout: Default::default(), jobs: Default::default(), render_size: (640, 480) }
+    }
+}
+
+/// One keyboard shortcut: what it does, for the help overlay.
+pub struct Shortcut {
+    pub keys: &'static str,
+    pub action: &'static str,
+    pub shortcut: egui::KeyboardShortcut,
+    /// Only when no text field has the keyboard.
+    pub bare: bool,
+}
+
+pub fn shortcuts() -> Vec<Shortcut> {
+    use egui::{Key, KeyboardShortcut as K, Modifiers as M};
+    vec![
+        Shortcut { keys: "F1", action: "show or hide this help", shortcut: K::new(M::NONE, Key::F1), bare: false },
+        Shortcut { keys: "Ctrl+1", action: "Rollout panel", shortcut: K::new(M::COMMAND, Key::Num1), bare: false },
+        Shortcut { keys: "Ctrl+2", action: "Jobs panel", shortcut: K::new(M::COMMAND, Key::Num2), bare: false },
+        Shortcut { keys: "Ctrl+T", action: "light / dark theme", shortcut: K::new(M::COMMAND, Key::T), bare: false },
+        Shortcut { keys: "Ctrl+L", action: "load the rollout (scene, seed, controller)", shortcut: K::new(M::COMMAND, Key::L), bare: false },
+        Shortcut { keys: "Space", action: "play / pause the rollout", shortcut: K::new(M::NONE, Key::Space), bare: true },
+        Shortcut { keys: "N", action: "single-step the rollout", shortcut: K::new(M::NONE, Key::N), bare: true },
+        Shortcut { keys: "R", action: "reset the rollout", shortcut: K::new(M::NONE, Key::R), bare: true },
+        Shortcut { keys: "[ / ]", action: "denoising inspector: previous / next iteration", shortcut: K::new(M::NONE, Key::OpenBracket), bare: true },
+    ]
+}
+
+/// The application: persisted state plus runtime resources.
+pub struct StudioApp {
+    pub state: StudioState,
+    pub runner: JobRunner,
+    pub rollout: RolloutSession,
+    pub help_open: bool,
+    ctx: egui::Context,
+    last_frame_s: f32,
+}
+
+impl StudioApp {
+    pub fn new(ctx: &egui::Context, state: StudioState) -> Self {
+        let c = ctx.clone();
+        let rollout = RolloutSession::start(state.render_size.0, state.render_size.1, move || c.request_repaint());
+        rollout.send(RolloutCommand::Speed(state.rollout.speed));
+        rollout.send(RolloutCommand::View(state.rollout.view.clone()));
+        ctx.set_theme(if state.dark { egui::Theme::Dark } else { egui::Theme::Light });
+        Self { state, runner: JobRunner::default(), rollout, help_open: false, ctx: ctx.clone(), last_frame_s: 0.0 }
+    }
+
+    /// Draws one frame into `ui` and then runs the commands the panels returned.
+    pub fn show(&mut self, ui: &mut egui::Ui) {
+        let t0 = std::time::Instant::now();
+        self.runner.poll();
+        let mut cmds = Vec::new();
+        self.shortcuts(ui.ctx(), &mut cmds);
+        let snap = self.rollout.snapshot();
+        egui::Panel::bottom("status-bar").show(ui, |ui| {
+            ui.horizontal(|ui| {
+                ui.label(format!(
+                    "{} · seed {} · step {}/{}",
+                    if snap.scenario.is_empty() { "no scene" } else { &snap.scenario },
+                    snap.loaded.as_ref().map(|r| r.seed).unwrap_or(0),
+                    snap.step,
+                    snap.horizon
+                ));
+                ui.separator();
+                let running = self.runner.running();
+                ui.label(format!("{running} job{} running", if running == 1 { "" } else { "s" }));
+                if let Some(j) = self.runner.jobs.iter().rev().find(|j| j.state() == job_runner::JobState::Running) {
+                    let p = j.shared.progress.lock().unwrap().fraction();
+                    ui.add(egui::ProgressBar::new(p).desired_width(120.0).text(j.spec.name()));
+                }
+                ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
+                    ui.label(format!("frame {:.1} ms", self.last_frame_s * 1000.0));
+                    if ui.small_button("F1 help").clicked() {
+                        cmds.push(Command::ToggleHelp);
+                    }
+                });
+            });
+        });
+        egui::Panel::left("side-bar").resizable(false).default_size(130.0).show(ui, |ui| {
+            ui.heading("DexDiff");
+            ui.separator();
+            for p in Panel::ALL {
+                if ui.selectable_label(self.state.panel == p, p.label()).clicked() {
+                    cmds.push(Command::ShowPanel(p));
+                }
+            }
+            ui.separator();
+            let theme = if self.state.dark { "Light theme" } else { "Dark theme" };
+            if ui.button(theme).clicked() {
+                cmds.push(Command::ToggleTheme);
+            }
+        });
+        egui::CentralPanel::default().show(ui, |ui| match self.state.panel {
+            Panel::Rollout => self.state.rollout.ui(ui, &snap, &mut cmds),
+            Panel::Jobs => self.state.jobs.ui(ui, &self.runner, &mut cmds),
+        });
+        if self.help_open {
+            let mut open = true;
+            egui::Window::new("Keyboard shortcuts").open(&mut open).collapsible(false).show(ui.ctx(), |ui| {
+                egui::Grid::new("help-grid").striped(true).show(ui, |ui| {
+                    for s in shortcuts() {
+                        ui.monospace(s.keys);
+                        ui.label(s.action);
+                        ui.end_row();
+                    }
+                });
+                ui.label("Viewport: left-drag orbits, right-drag pans, the wheel zooms.");
+            });
+            self.help_open = open;
+        }
+        for c in cmds {
+            self.apply(c);
+        }
+        self.last_frame_s = t0.elapsed().as_secs_f32();
+        if self.runner.running() > 0 {
+            // Progress bars move without events from the user.
+            ui.ctx().request_repaint_after(std::time::Duration::from_millis(200));
+        }
+    }
+
+    fn shortcuts(&mut self, ctx: &egui::Context, cmds: &mut Vec<Command>) {
+        let typing = ctx.egui_wants_keyboard_input();
+        for s in shortcuts() {
+            if s.bare && typing {
+                continue;
+            }
+            if ctx.input_mut(|i| i.consume_shortcut(&s.shortcut)) {
+                match s.keys {
+                    "F1" => cmds.push(Command::ToggleHelp),
+                    "Ctrl+1" => cmds.push(Command::ShowPanel(Panel::Rollout)),
+                    "Ctrl+2" => cmds.push(Command::ShowPanel(Panel::Jobs)),
+                    "Ctrl+T" => cmds.push(Command::ToggleTheme),
+                    "Ctrl+L" => cmds.push(Command::Rollout(RolloutCommand::Load(self.state.rollout.current_request()))),
+                    _ if self.state.panel != Panel::Rollout => {}
+                    "Space" => {
+                        let playing = self.rollout.snapshot().playing;
+                        cmds.push(Command::Rollout(if playing { RolloutCommand::Pause } else { RolloutCommand::Play }));
+                    }
+                    "N" => cmds.push(Command::Rollout(RolloutCommand::Step)),
+                    "R" => cmds.push(Command::Rollout(RolloutCommand::Reset)),
+                    "[ / ]" => self.state.rollout.denoise_index = self.state.rollout.denoise_index.map(|i| i.saturating_sub(1)),
+                    _ => {}
+                }
+            }
+        }
+        if !typing && self.state.panel == Panel::Rollout && ctx.input_mut(|i| i.consume_key(egui::Modifiers::NONE, egui::Key::CloseBracket)) {
+            let n = self.rollout.snapshot().denoise.map(|d| d.iterations.len()).unwrap_or(0);
+            self.state.rollout.denoise_index = self.state.rollout.denoise_index.map(|i| (i + 1).min(n.saturating_sub(1)));
+        }
+    }
+
+    pub fn apply(&mut self, cmd: Command) {
+        match cmd {
+            Command::ShowPanel(p) => self.state.panel = p,
+            Command::Rollout(c) => self.rollout.send(c),
+            Command::StartJob(spec) => {
+                let c = self.ctx.clone();
+                self.runner.start(spec, move || c.request_repaint());
+            }
+            Command::CancelJob(id) => {
+                if let Some(j) = self.runner.get(id) {
+                    j.cancel();
+                }
+            }
+            Command::ToggleHelp => self.help_open = !self.help_open,
+            Command::ToggleTheme => {
+                self.state.dark = !self.state.dark;
+                self.ctx.set_theme(if self.state.dark { egui::Theme::Dark } else { egui::Theme::Light });
+            }
+            Command::PickFile(target) => {
+                let d = rfd::FileDialog::new().add_filter("scenario spec", &["toml"]).set_directory(std::env::current_dir().unwrap_or_default());
+                if let Some(p) = d.pick_file() {
+                    self.set_path(target, p);
+                }
+            }
+            Command::PickFolder(target) => {
+                if let Some(p) = rfd::FileDialog::new().set_directory(std::env::current_dir().unwrap_or_default()).pick_folder() {
+                    self.set_path(target, p);
+                }
+            }
+        }
+    }
+
+    fn set_path(&mut self, target: FileTarget, p: PathBuf) {
+        let s = p.display().to_string();
+        match target {
+            FileTarget::RolloutSpec => self.state.rollout.request.scenario = s,
+            FileTarget::RolloutCheckpoint => self.state.rollout.request.checkpoint = Some(p),
+            FileTarget::JobData => self.state.jobs.form.data = s,
+            FileTarget::JobCheckpoint => self.state.jobs.form.checkpoint = s,
+        }
+    }
+}
+
+impl eframe::App for StudioApp {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        self.show(ui);
+    }
+
+    fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        eframe::set_value(storage, eframe::APP_KEY, &self.state);
+    }
+
+    fn on_exit(&mut self) {
+        self.runner.cancel_all_and_wait();
+    }
+}
+
+/// Options for the window.
+pub struct GuiOptions {
+    /// Load this rollout when the window opens.
+    pub rollout: Option<rollout::RolloutRequest>,
+    /// Save a screenshot of the window here after `screenshot_after` frames, then quit.
+    pub screenshot: Option<PathBuf>,
+    /// Play the loaded rollout to its end.
+    pub play: bool,
+    /// Start with this panel.
+    pub panel: Option<Panel>,
+}
+
+/// Opens the studio window. Without a display it returns a clear error instead of panicking.
+pub fn run(opts: GuiOptions) -> anyhow::Result<()> {
+    if std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
+        anyhow::bail!(
+            "no display: DISPLAY and WAYLAND_DISPLAY are unset, so the studio window cannot open. \
+             Run jobs with `studio --headless <job>` (see `studio --help`), or start the window under a virtual display: \
+             xvfb-run -a -s \"-screen 0 1600x1000x24\" studio"
+        );
+    }
+    let options = eframe::NativeOptions {
+        renderer: eframe::Renderer::Wgpu,
+        viewport: egui::ViewportBuilder::default().with_title("DexDiff Studio").with_inner_size([1500.0, 950.0]).with_min_inner_size([800.0, 560.0]),
+        ..Default::default()
+    };
+    eframe::run_native(
+        "dexdiff-studio",
+        options,
+        Box::new(move |cc| {
+            let mut state: StudioState = cc.storage.and_then(|s| eframe::get_value(s, eframe::APP_KEY)).unwrap_or_default();
+            if let Some(p) = opts.panel {
+                state.panel = p;
+            }
+            let mut app = StudioApp::new(&cc.egui_ctx, state);
+            let expect_rollout = opts.rollout.is_some();
+            if let Some(req) = opts.rollout {
+                app.state.rollout.request = req.clone();
+                app.rollout.send(RolloutCommand::Load(req));
+                if opts.play {
+                    app.rollout.send(RolloutCommand::Speed(60.0));
+                    app.rollout.send(RolloutCommand::Play);
+                }
+            }
+            Ok(Box::new(ScreenshotWrapper {
+                app,
+                shot: opts.screenshot,
+                play: opts.play,
+                expect_rollout,
+                written: Default::default(),
+                frames: 0,
+                asked: false,
+            }))
+        }),
+    )
+    .map_err(|e| anyhow::anyhow!("the studio window could not start: {e}"))
+}
+
+/// The app plus an optional "screenshot once settled, then quit" for GUI checks under Xvfb.
+struct ScreenshotWrapper {
+    app: StudioApp,
+    shot: Option<PathBuf>,
+    play: bool,
+    expect_rollout: bool,
+    written: Arc<AtomicBool>,
+    frames: usize,
+    asked: bool,
+}
+
+impl ScreenshotWrapper {
+    /// The window is worth a picture: the rollout (if any) has loaded, played out when asked.
+    fn settled(&self) -> bool {
+        let s = self.app.rollout.snapshot();
+        if s.error.is_some() {
+            return true;
+        }
+        let loaded = !self.expect_rollout || (s.loaded.is_some() && s.frame.is_some());
+        s.busy.is_none() && loaded && (!self.play || s.episode.is_some())
+    }
+}
+
+impl eframe::App for ScreenshotWrapper {
+    fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
+        self.app.ui(ui, frame);
+        let Some(path) = self.shot.clone() else {
+            return;
+        };
+        self.frames += 1;
+        let ctx = ui.ctx().clone();
+        if self.written.load(std::sync::atomic::Ordering::SeqCst) {
+            ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+        } else if !self.asked && self.frames >= 10 && self.settled() {
+            self.asked = true;
+            let (written, c) = (self.written.clone(), ctx.clone());
+            let cb = egui::ScreenshotCallback::new(move |img| {
+                let [w, h] = img.size;
+                let rgba: Vec<u8> = img.pixels.iter().flat_map(|c| c.to_array()).collect();
+                match dexdiff_sim::render::write_png(&path, w, h, &rgba, png::ColorType::Rgba) {
+                    Ok(()) => eprintln!("studio: wrote a {w}×{h} screenshot to {}", path.display()),
+                    Err(e) => eprintln!("studio: cannot write the screenshot {}: {e}", path.display()),
+                }
+                written.store(true, std::sync::atomic::Ordering::SeqCst);
+                c.request_repaint();
+            });
+            ctx.send_viewport_cmd(egui::ViewportCommand::Screenshot(cb));
+        }
+        ctx.request_repaint_after(std::time::Duration::from_millis(50));
+    }
+
+    fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        self.app.save(storage);
+    }
+
+    fn on_exit(&mut self) {
+        self.app.on_exit();
+    }
+}
