@@ -3,3 +3,4 @@
 
 pub mod gui;
 pub mod jobs;
+pub mod record;

@@ -40,12 +40,22 @@ struct WindowArgs {
     /// Play the loaded rollout at once.
     #[arg(long)]
     play: bool,
-    /// Start on this panel: rollout or jobs.
+    /// Start on this panel: rollout, annotate or jobs.
     #[arg(long)]
     panel: Option<String>,
     /// Save a PNG screenshot of the window once it has settled, then quit (GUI checks).
     #[arg(long)]
     screenshot: Option<PathBuf>,
+    /// Record the rollouts to this rerun .rrd (needs the `rerun` feature).
+    #[arg(long)]
+    rrd: Option<PathBuf>,
+    /// Benchmark: measure this many frames while the rollout plays (or, with --panel annotate,
+    /// while the grid scrolls), print the frame times, quit.
+    #[arg(long)]
+    bench_frames: Option<usize>,
+    /// Open this annotation corpus in the Annotate panel.
+    #[arg(long)]
+    corpus: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -76,6 +86,12 @@ enum Job {
         /// An external Panda MJCF (e.g. Menagerie's panda.xml) instead of the built-in one.
         #[arg(long)]
         robot: Option<PathBuf>,
+        /// The policy run or checkpoint for --policy policy.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Record the rollout to this rerun .rrd (needs the `rerun` feature).
+        #[arg(long)]
+        rrd: Option<PathBuf>,
     },
     /// The scripted expert's success rate and mean distance error over many seeds.
     Expert {
@@ -164,6 +180,11 @@ enum Job {
         #[arg(long, default_value_t = jobs::default_threads())]
         threads: usize,
     },
+    /// The annotation corpus: import, export, stats.
+    Corpus {
+        #[command(subcommand)]
+        what: CorpusWhat,
+    },
     /// Datasets.
     Dataset {
         #[command(subcommand)]
@@ -173,6 +194,57 @@ enum Job {
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum CorpusWhat {
+    /// Import PNG/JPEG files or folders (bad files are reported and skipped).
+    Import {
+        #[arg(long)]
+        corpus: PathBuf,
+        #[arg(long, default_value = "cli")]
+        actor: String,
+        #[arg(required = true)]
+        paths: Vec<PathBuf>,
+    },
+    /// Export labels for the planner's training: jsonl, llava or imagefolder.
+    Export {
+        #[arg(long)]
+        corpus: PathBuf,
+        #[arg(long, default_value = "jsonl")]
+        format: String,
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of the train/validation/test split hash.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Also export submitted labels not yet reviewed.
+        #[arg(long)]
+        include_submitted: bool,
+    },
+    /// Render scene images (MuJoCo) with their oracle plans as pre-filled drafts into a corpus.
+    Render {
+        #[arg(long, default_value_t = 1600)]
+        n: usize,
+        #[arg(long)]
+        out: PathBuf,
+        /// Scenes to cycle through (repeatable; default: the four built-in scenes).
+        #[arg(long = "scenario")]
+        scenarios: Vec<String>,
+        #[arg(long, default_value_t = 224)]
+        size: usize,
+        #[arg(long, default_value = "front")]
+        camera: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = jobs::default_threads())]
+        threads: usize,
+    },
+    /// Images per review state and agreement per field.
+    Stats {
+        #[arg(long)]
+        corpus: PathBuf,
     },
 }
 
@@ -246,8 +318,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 jobs::scenes::print_table(&facts);
             }
         }
-        Job::Sim { scenario, seed, policy, steps, render, camera, width, height, robot } => {
-            run_spec(JobSpec::Sim(jobs::sim::SimConfig { scenario, seed, policy, steps, render, camera, width, height, robot }), cli.json, progress.as_ref())?;
+        Job::Sim { scenario, seed, policy, steps, render, camera, width, height, robot, checkpoint, rrd } => {
+            let policy = if checkpoint.is_some() && policy == jobs::sim::SimPolicy::Zero { jobs::sim::SimPolicy::Policy } else { policy };
+            let cfg = jobs::sim::SimConfig { scenario, seed, policy, steps, render, camera, width, height, robot, checkpoint, rrd };
+            run_spec(JobSpec::Sim(cfg), cli.json, progress.as_ref())?;
         }
         Job::Expert { scenario, seeds, first_seed, plan, threads } => {
             run_spec(JobSpec::Expert(jobs::expert::ExpertJob { scenario, plan, seeds, first_seed, threads }), cli.json, progress.as_ref())?;
@@ -266,6 +340,25 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let sampler = sampler.map(|s| (s, inference_steps));
             let job = jobs::eval::EvalJob { scenario, checkpoint, episodes, seed, threads, plan, shard, sampler, out };
             run_spec(JobSpec::Eval(job), cli.json, progress.as_ref())?;
+        }
+        Job::Corpus { what: CorpusWhat::Import { corpus, actor, paths } } => {
+            run_spec(JobSpec::CorpusImport(jobs::corpus::ImportJob { corpus, paths, actor }), cli.json, progress.as_ref())?;
+        }
+        Job::Corpus { what: CorpusWhat::Export { corpus, format, out, seed, include_submitted } } => {
+            let format = format.parse().map_err(anyhow::Error::msg)?;
+            run_spec(JobSpec::CorpusExport(jobs::corpus::ExportJob { corpus, format, out, seed, include_submitted }), cli.json, progress.as_ref())?;
+        }
+        Job::Corpus { what: CorpusWhat::Render { n, out, scenarios, size, camera, seed, threads } } => {
+            let scenarios = if scenarios.is_empty() { dexdiff_sim::scenarios::names().into_iter().map(String::from).collect() } else { scenarios };
+            run_spec(JobSpec::CorpusRender(jobs::corpus::RenderJob { out, n, scenarios, size, camera, seed, threads }), cli.json, progress.as_ref())?;
+        }
+        Job::Corpus { what: CorpusWhat::Stats { corpus } } => {
+            let s = jobs::corpus::stats(&corpus)?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&s)?);
+            } else {
+                jobs::corpus::print_stats(&s);
+            }
         }
         Job::Dataset { what: DatasetWhat::Inspect { root } } => {
             let r = jobs::dataset::inspect(&root)?;
@@ -310,10 +403,12 @@ fn open_window(w: WindowArgs) -> anyhow::Result<()> {
         None => None,
         Some("rollout") => Some(gui::Panel::Rollout),
         Some("jobs") => Some(gui::Panel::Jobs),
-        Some(other) => anyhow::bail!("--panel takes rollout or jobs, not '{other}'"),
+        Some("annotate") => Some(gui::Panel::Annotate),
+        Some(other) => anyhow::bail!("--panel takes rollout, annotate or jobs, not '{other}'"),
     };
-    let rollout = w.scenario.map(|scenario| RolloutRequest { scenario, seed: w.seed, controller, checkpoint: w.checkpoint, target_return: None, plan: None });
-    gui::run(gui::GuiOptions { rollout, play: w.play, screenshot: w.screenshot, panel })
+    let scenario = w.scenario.or_else(|| w.bench_frames.filter(|_| panel != Some(gui::Panel::Annotate)).map(|_| "basic".to_string()));
+    let rollout = scenario.map(|scenario| RolloutRequest { scenario, seed: w.seed, controller, checkpoint: w.checkpoint, target_return: None, plan: None });
+    gui::run(gui::GuiOptions { rollout, play: w.play, screenshot: w.screenshot, panel, rrd: w.rrd, bench_frames: w.bench_frames, corpus: w.corpus })
 }
 
 /// Runs a job and prints its one-line summary (or its report as JSON).

@@ -211,8 +211,11 @@ fn the_help_overlay_lists_every_shortcut_and_none_collide() {
             s.keys
         );
     }
-    // Ctrl+2 switches panels.
+    // Ctrl+2 and Ctrl+3 switch panels.
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Num2);
+    h.run_steps(3);
+    assert_eq!(app(&h).state.panel, Panel::Annotate);
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Num3);
     h.run_steps(3);
     assert_eq!(app(&h).state.panel, Panel::Jobs);
 }
@@ -239,4 +242,194 @@ fn the_persisted_state_round_trips() {
     let partial: StudioState = serde_json::from_str(r#"{"panel":"Jobs"}"#).unwrap();
     assert_eq!(partial.panel, Panel::Jobs);
     assert_eq!(partial.rollout.request.scenario, "basic");
+}
+
+/// Runs the real window under Xvfb and returns its screenshot (RGBA, width, height).
+fn window_screenshot(name: &str, args: &[&str]) -> (Vec<u8>, usize, usize) {
+    let dir = std::env::temp_dir().join(format!("dexdiff-window-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("xdg")).unwrap();
+    let png_path = dir.join(format!("{name}.png"));
+    let o = Process::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1600x1000x24"])
+        .arg(env!("CARGO_BIN_EXE_studio"))
+        .args(args)
+        .arg("--screenshot")
+        .arg(&png_path)
+        // A fresh settings folder: the window starts from its defaults.
+        .env("XDG_DATA_HOME", &dir)
+        .env("XDG_RUNTIME_DIR", dir.join("xdg"))
+        .output()
+        .expect("xvfb-run is installed by scripts/setup.sh");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png_path).unwrap()));
+    let mut reader = dec.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!(info.color_type, png::ColorType::Rgba);
+    buf.truncate(info.buffer_size());
+    (buf, info.width as usize, info.height as usize)
+}
+
+#[test]
+fn the_window_under_xvfb_shows_the_rendered_scene_and_the_jobs_panel() {
+    let (img, w, h) = window_screenshot("rollout", &["--scenario", "basic", "--seed", "1"]);
+    assert!(w >= 800 && h >= 560, "{w}×{h}");
+    let px = |x: usize, y: usize| &img[4 * (y * w + x)..4 * (y * w + x) + 3];
+    let distinct: std::collections::HashSet<[u8; 3]> = (0..h).step_by(7).flat_map(|y| (0..w).step_by(7).map(move |x| (x, y))).map(|(x, y)| [px(x, y)[0], px(x, y)[1], px(x, y)[2]]).collect();
+    assert!(distinct.len() > 200, "a real rendering, not a blank window ({} colours)", distinct.len());
+    // The viewport shows the scene: the red book and the wooden table, from MuJoCo's renderer.
+    let count = |f: &dyn Fn(&[u8]) -> bool| (0..h).flat_map(|y| (0..w).map(move |x| (x, y))).filter(|&(x, y)| f(px(x, y))).count();
+    let book = count(&|p| p[0] > 150 && p[1] < 60 && p[2] < 60);
+    let table = count(&|p| p[0] > 150 && p[0] < 220 && p[1] > 120 && p[1] < 180 && p[2] > 80 && p[2] < 140);
+    assert!(book > 1000, "book pixels: {book}");
+    assert!(table > 20_000, "table pixels: {table}");
+
+    let (img, w, h) = window_screenshot("jobs", &["--panel", "jobs"]);
+    let distinct: std::collections::HashSet<&[u8]> = (0..h).step_by(5).flat_map(|y| (0..w).step_by(5).map(move |x| (x, y))).map(|(x, y)| &img[4 * (y * w + x)..4 * (y * w + x) + 3]).collect();
+    assert!(distinct.len() > 20, "the jobs panel is drawn ({} colours)", distinct.len());
+}
+
+fn small_corpus(name: &str, n: usize) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dexdiff-annotate-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let src = dir.join("src");
+    std::fs::create_dir_all(&src).unwrap();
+    for i in 0..n {
+        image::RgbImage::from_fn(64, 48, |x, y| image::Rgb([(x * 4) as u8, (y * 5) as u8, (i * 60) as u8])).save(src.join(format!("{i}.png"))).unwrap();
+    }
+    let root = dir.join("corpus");
+    let mut c = dexdiff_annotate::Corpus::open(&root).unwrap();
+    let files = dexdiff_annotate::import::list_images(&src).unwrap();
+    dexdiff_annotate::import::import_files(&mut c, &files, "test", |_, _| true).unwrap();
+    root
+}
+
+fn annotate_harness(root: &std::path::Path, who: &str) -> Harness<'static, App> {
+    let mut st = StudioState::default();
+    st.panel = Panel::Annotate;
+    st.annotate.corpus = root.display().to_string();
+    st.annotate.annotator = who.into();
+    let mut h = harness(st);
+    h.step();
+    h.state_mut().as_mut().unwrap().apply(Command::OpenCorpus);
+    h.run_steps(3);
+    assert!(app(&h).annotate.session.is_some(), "{:?}", app(&h).annotate.error);
+    h
+}
+
+fn press(h: &mut Harness<'_, App>, key: egui::Key) {
+    h.key_press(key);
+    h.run_steps(2);
+}
+
+#[test]
+fn an_annotator_labels_submits_undoes_and_goes_on_with_keys_only() {
+    let root = small_corpus("keys", 3);
+    let mut h = annotate_harness(&root, "ann");
+    let id = |h: &Harness<'_, App>, i: usize| app(h).annotate.session.as_ref().unwrap().rows[i].id;
+    let (a, b, c) = (id(&h, 0), id(&h, 1), id(&h, 2));
+    // Image 1: 2 = push right, E = table edge, Enter = submit (and move on).
+    press(&mut h, egui::Key::Num2);
+    press(&mut h, egui::Key::E);
+    {
+        let s = app(&h).annotate.session.as_ref().unwrap();
+        assert_eq!(s.form.sentence, "Push the book to the right to the edge of the table, and grasp it from the right.");
+        assert_eq!(s.corpus.image(a).unwrap().unwrap().state, dexdiff_annotate::ReviewState::Draft, "saved at once, as a draft");
+    }
+    assert!(h.query_by_label_contains("parser: right<book, edge>").is_some(), "the parser confirms the sentence");
+    press(&mut h, egui::Key::Enter);
+    {
+        let s = app(&h).annotate.session.as_ref().unwrap();
+        assert_eq!(s.corpus.image(a).unwrap().unwrap().state, dexdiff_annotate::ReviewState::Submitted);
+        assert_eq!(s.selected, 1, "submit moves to the next image");
+    }
+    // Image 2: 1 = left, W = wall; undo takes it back, redo restores it.
+    press(&mut h, egui::Key::Num1);
+    press(&mut h, egui::Key::W);
+    let tuple = |h: &Harness<'_, App>, img| app(h).annotate.session.as_ref().unwrap().corpus.human_label(img).unwrap().and_then(|l| l.label.tuple()).map(|t| t.to_string());
+    assert_eq!(tuple(&h, b).as_deref(), Some("left<book, wall>"));
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
+    h.run_steps(2);
+    assert_eq!(tuple(&h, b), None, "undo: back to the label before W (left, no structure)");
+    h.key_press_modifiers(egui::Modifiers::COMMAND | egui::Modifiers::SHIFT, egui::Key::Z);
+    h.run_steps(2);
+    assert_eq!(tuple(&h, b).as_deref(), Some("left<book, wall>"), "redo");
+    press(&mut h, egui::Key::Enter);
+    // Image 3: C copies image 2's label; J/K move without changing anything.
+    assert_eq!(app(&h).annotate.session.as_ref().unwrap().selected, 2);
+    press(&mut h, egui::Key::C);
+    assert_eq!(tuple(&h, c).as_deref(), Some("left<book, wall>"));
+    press(&mut h, egui::Key::K);
+    assert_eq!(app(&h).annotate.session.as_ref().unwrap().selected, 1);
+    press(&mut h, egui::Key::J);
+    assert_eq!(app(&h).annotate.session.as_ref().unwrap().selected, 2);
+    // Every edit is in the event log.
+    let events = app(&h).annotate.session.as_ref().unwrap().corpus.events(None).unwrap();
+    assert!(events.iter().filter(|e| e.kind == "label").count() >= 7);
+}
+
+#[test]
+fn a_reviewer_accepts_and_rejects_with_a_reason() {
+    let root = small_corpus("review", 2);
+    {
+        let mut c = dexdiff_annotate::Corpus::open(&root).unwrap();
+        for row in c.images(&Default::default()).unwrap() {
+            let t = dexdiff_core::PlanTuple::new(dexdiff_core::Direction::Right, "book", dexdiff_core::Structure::Edge);
+            c.save_label(row.id, "ann", &dexdiff_annotate::Label::of_plan(&t, dexdiff_planner::canonical_sentence(&t)), false).unwrap();
+            c.set_state(row.id, dexdiff_annotate::ReviewState::Submitted, "ann", None).unwrap();
+        }
+    }
+    let mut h = annotate_harness(&root, "rev");
+    h.state_mut().as_mut().unwrap().state.annotate.reviewer = true;
+    h.run_steps(2);
+    // Keys that edit do nothing in reviewer mode.
+    press(&mut h, egui::Key::Num1);
+    let s = app(&h).annotate.session.as_ref().unwrap();
+    let (a, b) = (s.rows[0].id, s.rows[1].id);
+    assert_eq!(s.corpus.human_label(a).unwrap().unwrap().label.push, Some(dexdiff_core::Direction::Right));
+    press(&mut h, egui::Key::A);
+    let state = |h: &Harness<'_, App>, i| app(h).annotate.session.as_ref().unwrap().corpus.image(i).unwrap().unwrap();
+    assert_eq!(state(&h, a).state, dexdiff_annotate::ReviewState::Accepted);
+    assert_eq!(state(&h, a).reviewer.as_deref(), Some("rev"));
+    // R opens the reason field; the typed reason goes with the rejection.
+    press(&mut h, egui::Key::R);
+    h.get_by_label("Reason").type_text("the wall is closer");
+    h.run_steps(2);
+    h.key_press(egui::Key::Enter);
+    h.run_steps(3);
+    let row = state(&h, b);
+    assert_eq!(row.state, dexdiff_annotate::ReviewState::Rejected);
+    assert_eq!(row.reject_reason.as_deref(), Some("the wall is closer"));
+    assert!(h.query_by_label_contains("accepted 1").is_some() && h.query_by_label_contains("rejected 1").is_some(), "the counts per state update");
+}
+
+#[test]
+fn the_annotator_cannot_accept_their_own_label() {
+    let root = small_corpus("own", 1);
+    let mut h = annotate_harness(&root, "ann");
+    press(&mut h, egui::Key::Num2);
+    press(&mut h, egui::Key::E);
+    press(&mut h, egui::Key::Enter);
+    h.state_mut().as_mut().unwrap().state.annotate.reviewer = true;
+    press(&mut h, egui::Key::K);
+    press(&mut h, egui::Key::A);
+    let s = app(&h).annotate.session.as_ref().unwrap();
+    assert_eq!(s.corpus.image(s.rows[0].id).unwrap().unwrap().state, dexdiff_annotate::ReviewState::Submitted);
+    assert!(s.message.as_ref().is_some_and(|(ok, m)| !ok && m.contains("another person")), "{:?}", s.message);
+}
+
+#[test]
+fn the_annotate_keymap_has_no_collisions() {
+    // Keys that work everywhere (F1 and the Ctrl shortcuts) are never reused by the panel,
+    // and no panel key does two different things.
+    let global: Vec<egui::KeyboardShortcut> = shortcuts().iter().filter(|s| !s.bare).map(|s| s.shortcut).collect();
+    let mut seen = std::collections::HashMap::new();
+    for k in studio::gui::annotate_panel::keymap() {
+        if let Some(prev) = seen.insert((k.shift, k.key), k.op) {
+            assert_eq!(prev, k.op, "{:?} bound to two actions", k.key);
+        }
+        assert!(!global.iter().any(|g| g.logical_key == k.key && g.modifiers.is_none()), "{:?} is a global key", k.key);
+    }
+    assert!(seen.len() >= 14);
 }

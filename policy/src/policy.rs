@@ -162,6 +162,7 @@ pub struct Controller {
     /// The last sample, with its denoising trace when tracing is on.
     pub last_sample: Option<Sample>,
     pub trace: bool,
+    samples: usize,
 }
 
 impl Controller {
@@ -176,6 +177,7 @@ impl Controller {
             hist: (vec![], vec![], vec![], vec![]),
             last_sample: None,
             trace: false,
+            samples: 0,
         }
     }
 
@@ -187,6 +189,11 @@ impl Controller {
         self.t = 0;
         self.hist = (vec![], vec![], vec![], vec![]);
         self.last_sample = None;
+    }
+
+    /// How many chunks (or, for DT, actions) the policy has sampled since it was made.
+    pub fn samples_drawn(&self) -> usize {
+        self.samples
     }
 
     /// The action for observation `obs`; `prev_reward` is the reward of the previous action.
@@ -219,6 +226,7 @@ impl Controller {
                 let start = cfg.obs_horizon - 1;
                 self.queue.extend(s.chunk[start..start + cfg.action_horizon].iter().cloned());
                 self.last_sample = Some(s);
+                self.samples += 1;
             }
             self.queue.pop_front().unwrap()
         };

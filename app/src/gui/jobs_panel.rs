@@ -52,6 +52,7 @@ pub struct JobForm {
     pub checkpoint: String,
     pub plan: String,
     pub eval_out: String,
+    pub rrd: String,
 }
 
 impl Default for JobForm {
@@ -74,6 +75,7 @@ impl Default for JobForm {
             checkpoint: "runs/basic-gcad".into(),
             plan: String::new(),
             eval_out: String::new(),
+            rrd: String::new(),
         }
     }
 }
@@ -98,6 +100,8 @@ impl JobForm {
                 width: 640,
                 height: 480,
                 robot: None,
+                checkpoint: (self.sim_policy == sim::SimPolicy::Policy).then(|| need(&self.checkpoint, "the checkpoint")).transpose()?,
+                rrd: opt(&self.rrd).map(PathBuf::from),
             }),
             JobKind::Expert => JobSpec::Expert(expert::ExpertJob {
                 scenario: self.scenario.clone(),
@@ -175,7 +179,7 @@ impl JobForm {
                     egui::ComboBox::from_id_salt("job-sim-policy")
                         .selected_text(format!("{:?}", self.sim_policy))
                         .show_ui(ui, |ui| {
-                            for p in [sim::SimPolicy::Zero, sim::SimPolicy::Random, sim::SimPolicy::Expert] {
+                            for p in [sim::SimPolicy::Zero, sim::SimPolicy::Random, sim::SimPolicy::Expert, sim::SimPolicy::Policy] {
                                 ui.selectable_value(&mut self.sim_policy, p, format!("{p:?}"));
                             }
                         })
@@ -184,6 +188,14 @@ impl JobForm {
                     ui.end_row();
                     let label = ui.label("Render PNG").id;
                     ui.add(egui::TextEdit::singleline(&mut self.render).hint_text("optional, e.g. out/basic.png")).labelled_by(label);
+                    ui.end_row();
+                    if self.sim_policy == sim::SimPolicy::Policy {
+                        let label = ui.label("Checkpoint").id;
+                        ui.text_edit_singleline(&mut self.checkpoint).labelled_by(label);
+                        ui.end_row();
+                    }
+                    let label = ui.label("Record .rrd").id;
+                    ui.add(egui::TextEdit::singleline(&mut self.rrd).hint_text("optional, needs the rerun feature")).labelled_by(label);
                     ui.end_row();
                 }
                 JobKind::Expert | JobKind::Collect | JobKind::Eval => {

@@ -2,6 +2,7 @@
 //! persisted [`StudioState`] is apart from runtime resources (job threads, the rollout
 //! worker, textures); panels draw from state and return [`Command`]s that run after the frame.
 
+pub mod annotate_panel;
 pub mod job_runner;
 pub mod jobs_panel;
 pub mod rollout;
@@ -19,14 +20,16 @@ use std::sync::Arc;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Panel {
     Rollout,
+    Annotate,
     Jobs,
 }
 
 impl Panel {
-    pub const ALL: [Panel; 2] = [Panel::Rollout, Panel::Jobs];
+    pub const ALL: [Panel; 3] = [Panel::Rollout, Panel::Annotate, Panel::Jobs];
     pub fn label(self) -> &'static str {
         match self {
             Panel::Rollout => "Rollout",
+            Panel::Annotate => "Annotate",
             Panel::Jobs => "Jobs",
         }
     }
@@ -39,6 +42,8 @@ pub enum FileTarget {
     RolloutCheckpoint,
     JobData,
     JobCheckpoint,
+    AnnotateCorpus,
+    AnnotateImport,
 }
 
 /// Side effects a panel asks for; they run after the frame.
@@ -52,6 +57,8 @@ pub enum Command {
     PickFolder(FileTarget),
     ToggleHelp,
     ToggleTheme,
+    /// Open (or create) the corpus named in the Annotate panel.
+    OpenCorpus,
 }
 
 /// Everything that survives a restart (eframe persistence).
@@ -62,13 +69,14 @@ pub struct StudioState {
     pub dark: bool,
     pub rollout: rollout_panel::RolloutPanel,
     pub jobs: jobs_panel::JobsPanel,
+    pub annotate: annotate_panel::AnnotateSettings,
     /// The size the MuJoCo viewport renders at.
     pub render_size: (usize, usize),
 }
 
 impl Default for StudioState {
     fn default() -> Self {
-        Self { panel: Panel::Rollout, dark: true, rollout: Default::default(), jobs: Default::default(), render_size: (640, 480) }
+        Self { panel: Panel::Rollout, dark: true, rollout: Default::default(), jobs: Default::default(), annotate: Default::default(), render_size: (640, 480) }
     }
 }
 
@@ -86,7 +94,8 @@ pub fn shortcuts() -> Vec<Shortcut> {
     vec![
         Shortcut { keys: "F1", action: "show or hide this help", shortcut: K::new(M::NONE, Key::F1), bare: false },
         Shortcut { keys: "Ctrl+1", action: "Rollout panel", shortcut: K::new(M::COMMAND, Key::Num1), bare: false },
-        Shortcut { keys: "Ctrl+2", action: "Jobs panel", shortcut: K::new(M::COMMAND, Key::Num2), bare: false },
+        Shortcut { keys: "Ctrl+2", action: "Annotate panel", shortcut: K::new(M::COMMAND, Key::Num2), bare: false },
+        Shortcut { keys: "Ctrl+3", action: "Jobs panel", shortcut: K::new(M::COMMAND, Key::Num3), bare: false },
         Shortcut { keys: "Ctrl+T", action: "light / dark theme", shortcut: K::new(M::COMMAND, Key::T), bare: false },
         Shortcut { keys: "Ctrl+L", action: "load the rollout (scene, seed, controller)", shortcut: K::new(M::COMMAND, Key::L), bare: false },
         Shortcut { keys: "Space", action: "play / pause the rollout", shortcut: K::new(M::NONE, Key::Space), bare: true },
@@ -102,26 +111,46 @@ pub struct StudioApp {
     pub runner: JobRunner,
     pub rollout: RolloutSession,
     pub help_open: bool,
+    pub annotate: annotate_panel::AnnotatePanel,
+    /// The import job whose end refreshes the Annotate panel.
+    import_job: Option<usize>,
     ctx: egui::Context,
     last_frame_s: f32,
 }
 
 impl StudioApp {
     pub fn new(ctx: &egui::Context, state: StudioState) -> Self {
+        Self::with_recorder(ctx, state, None)
+    }
+
+    /// The app with the rollout recorded (e.g. to a rerun `.rrd`).
+    pub fn with_recorder(ctx: &egui::Context, state: StudioState, recorder: Option<Box<dyn crate::record::RolloutRecorder>>) -> Self {
         let c = ctx.clone();
-        let rollout = RolloutSession::start(state.render_size.0, state.render_size.1, move || c.request_repaint());
+        let rollout = RolloutSession::start(state.render_size.0, state.render_size.1, recorder, move || c.request_repaint());
         rollout.send(RolloutCommand::Speed(state.rollout.speed));
         rollout.send(RolloutCommand::View(state.rollout.view.clone()));
         ctx.set_theme(if state.dark { egui::Theme::Dark } else { egui::Theme::Light });
-        Self { state, runner: JobRunner::default(), rollout, help_open: false, ctx: ctx.clone(), last_frame_s: 0.0 }
+        Self { state, runner: JobRunner::default(), rollout, help_open: false, annotate: Default::default(), import_job: None, ctx: ctx.clone(), last_frame_s: 0.0 }
     }
 
     /// Draws one frame into `ui` and then runs the commands the panels returned.
     pub fn show(&mut self, ui: &mut egui::Ui) {
         let t0 = std::time::Instant::now();
         self.runner.poll();
+        if let Some(id) = self.import_job {
+            if self.runner.get(id).is_some_and(|j| j.state() != job_runner::JobState::Running) {
+                self.import_job = None;
+                if let (Some(s), Some(j)) = (&mut self.annotate.session, self.runner.get(id)) {
+                    let _ = s.refresh(&self.state.annotate.filter);
+                    s.message = Some((j.output().is_some(), j.output().map(|o| o.summary).unwrap_or_else(|| format!("{:?}", j.state()))));
+                }
+            }
+        }
         let mut cmds = Vec::new();
         self.shortcuts(ui.ctx(), &mut cmds);
+        if self.state.panel == Panel::Annotate {
+            self.annotate.keys(ui.ctx(), &self.state.annotate);
+        }
         let snap = self.rollout.snapshot();
         egui::Panel::bottom("status-bar").show(ui, |ui| {
             ui.horizontal(|ui| {
@@ -163,6 +192,7 @@ impl StudioApp {
         });
         egui::CentralPanel::default().show(ui, |ui| match self.state.panel {
             Panel::Rollout => self.state.rollout.ui(ui, &snap, &mut cmds),
+            Panel::Annotate => self.annotate.ui(ui, &mut self.state.annotate, &mut cmds),
             Panel::Jobs => self.state.jobs.ui(ui, &self.runner, &mut cmds),
         });
         if self.help_open {
@@ -174,6 +204,19 @@ impl StudioApp {
                         ui.label(s.action);
                         ui.end_row();
                     }
+                    ui.strong("In the Annotate panel");
+                    ui.end_row();
+                    let mut seen = std::collections::HashSet::new();
+                    for k in annotate_panel::keymap() {
+                        if seen.insert(k.action) {
+                            ui.monospace(k.keys);
+                            ui.label(k.action);
+                            ui.end_row();
+                        }
+                    }
+                    ui.monospace("Ctrl+Z / Ctrl+Shift+Z");
+                    ui.label("undo / redo the last label edit");
+                    ui.end_row();
                 });
                 ui.label("Viewport: left-drag orbits, right-drag pans, the wheel zooms.");
             });
@@ -192,17 +235,18 @@ impl StudioApp {
     fn shortcuts(&mut self, ctx: &egui::Context, cmds: &mut Vec<Command>) {
         let typing = ctx.egui_wants_keyboard_input();
         for s in shortcuts() {
-            if s.bare && typing {
+            // Bare keys belong to the Rollout panel; elsewhere they are the panel's own keys.
+            if s.bare && (typing || self.state.panel != Panel::Rollout) {
                 continue;
             }
             if ctx.input_mut(|i| i.consume_shortcut(&s.shortcut)) {
                 match s.keys {
                     "F1" => cmds.push(Command::ToggleHelp),
                     "Ctrl+1" => cmds.push(Command::ShowPanel(Panel::Rollout)),
-                    "Ctrl+2" => cmds.push(Command::ShowPanel(Panel::Jobs)),
+                    "Ctrl+2" => cmds.push(Command::ShowPanel(Panel::Annotate)),
+                    "Ctrl+3" => cmds.push(Command::ShowPanel(Panel::Jobs)),
                     "Ctrl+T" => cmds.push(Command::ToggleTheme),
                     "Ctrl+L" => cmds.push(Command::Rollout(RolloutCommand::Load(self.state.rollout.current_request()))),
-                    _ if self.state.panel != Panel::Rollout => {}
                     "Space" => {
                         let playing = self.rollout.snapshot().playing;
                         cmds.push(Command::Rollout(if playing { RolloutCommand::Pause } else { RolloutCommand::Play }));
@@ -234,6 +278,7 @@ impl StudioApp {
                 }
             }
             Command::ToggleHelp => self.help_open = !self.help_open,
+            Command::OpenCorpus => self.annotate.open(&self.state.annotate, &self.ctx),
             Command::ToggleTheme => {
                 self.state.dark = !self.state.dark;
                 self.ctx.set_theme(if self.state.dark { egui::Theme::Dark } else { egui::Theme::Light });
@@ -252,9 +297,21 @@ impl StudioApp {
         }
     }
 
+    /// Imports files or folders into the open corpus as a job (progress, cancel, log).
+    pub fn start_import(&mut self, paths: Vec<PathBuf>) {
+        let spec = JobSpec::CorpusImport(crate::jobs::corpus::ImportJob { corpus: self.state.annotate.corpus.clone().into(), paths, actor: self.state.annotate.annotator.clone() });
+        let c = self.ctx.clone();
+        self.import_job = Some(self.runner.start(spec, move || c.request_repaint()));
+    }
+
     fn set_path(&mut self, target: FileTarget, p: PathBuf) {
         let s = p.display().to_string();
         match target {
+            FileTarget::AnnotateCorpus => {
+                self.state.annotate.corpus = s;
+                self.annotate.open(&self.state.annotate, &self.ctx);
+            }
+            FileTarget::AnnotateImport => self.start_import(vec![p]),
             FileTarget::RolloutSpec => self.state.rollout.request.scenario = s,
             FileTarget::RolloutCheckpoint => self.state.rollout.request.checkpoint = Some(p),
             FileTarget::JobData => self.state.jobs.form.data = s,
@@ -287,6 +344,13 @@ pub struct GuiOptions {
     pub play: bool,
     /// Start with this panel.
     pub panel: Option<Panel>,
+    /// Record the rollouts to this rerun `.rrd`.
+    pub rrd: Option<PathBuf>,
+    /// Measure this many frames (while the rollout plays, or while the Annotate grid
+    /// scrolls when the panel is annotate), print the frame times, then quit.
+    pub bench_frames: Option<usize>,
+    /// Open this annotation corpus in the Annotate panel.
+    pub corpus: Option<PathBuf>,
 }
 
 /// Opens the studio window. Without a display it returns a clear error instead of panicking.
@@ -298,6 +362,7 @@ pub fn run(opts: GuiOptions) -> anyhow::Result<()> {
              xvfb-run -a -s \"-screen 0 1600x1000x24\" studio"
         );
     }
+    let recorder = opts.rrd.as_deref().map(crate::record::open_rrd).transpose()?;
     let options = eframe::NativeOptions {
         renderer: eframe::Renderer::Wgpu,
         viewport: egui::ViewportBuilder::default().with_title("DexDiff Studio").with_inner_size([1500.0, 950.0]).with_min_inner_size([800.0, 560.0]),
@@ -311,12 +376,22 @@ pub fn run(opts: GuiOptions) -> anyhow::Result<()> {
             if let Some(p) = opts.panel {
                 state.panel = p;
             }
-            let mut app = StudioApp::new(&cc.egui_ctx, state);
+            if let Some(c) = &opts.corpus {
+                state.annotate.corpus = c.display().to_string();
+            }
+            let mut app = StudioApp::with_recorder(&cc.egui_ctx, state, recorder);
+            let annotate_bench = opts.bench_frames.is_some() && app.state.panel == Panel::Annotate;
+            if opts.corpus.is_some() {
+                app.annotate.open(&app.state.annotate, &cc.egui_ctx);
+                if let (true, Some(s)) = (annotate_bench, &mut app.annotate.session) {
+                    s.auto_scroll = Some(37.0);
+                }
+            }
             let expect_rollout = opts.rollout.is_some();
             if let Some(req) = opts.rollout {
                 app.state.rollout.request = req.clone();
                 app.rollout.send(RolloutCommand::Load(req));
-                if opts.play {
+                if opts.play || (opts.bench_frames.is_some() && !annotate_bench) {
                     app.rollout.send(RolloutCommand::Speed(60.0));
                     app.rollout.send(RolloutCommand::Play);
                 }
@@ -329,6 +404,7 @@ pub fn run(opts: GuiOptions) -> anyhow::Result<()> {
                 written: Default::default(),
                 frames: 0,
                 asked: false,
+                bench: opts.bench_frames.map(|n| FrameBench { want: n, annotate: annotate_bench, ..Default::default() }),
             }))
         }),
     )
@@ -344,6 +420,52 @@ struct ScreenshotWrapper {
     written: Arc<AtomicBool>,
     frames: usize,
     asked: bool,
+    bench: Option<FrameBench>,
+}
+
+/// Frame intervals measured while a rollout plays.
+#[derive(Default)]
+struct FrameBench {
+    want: usize,
+    /// Measuring the Annotate grid scrolling (else a playing rollout).
+    annotate: bool,
+    last: Option<std::time::Instant>,
+    intervals: Vec<f64>,
+    viewport_frames: (u64, u64),
+    started: Option<std::time::Instant>,
+}
+
+impl FrameBench {
+    fn report(&self, size: (usize, usize), images: usize, textures: usize) -> String {
+        let mut v = self.intervals.clone();
+        v.sort_by(|a, b| a.total_cmp(b));
+        let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize] * 1e3;
+        let mean = v.iter().sum::<f64>() / v.len() as f64 * 1e3;
+        let secs = self.started.map(|t| t.elapsed().as_secs_f64()).unwrap_or(1.0);
+        if self.annotate {
+            return format!(
+                "studio frame time over {} frames scrolling the Annotate grid of {images} images ({textures} thumbnails cached): mean {:.1} ms ({:.0} fps), p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms",
+                v.len(),
+                mean,
+                1e3 / mean,
+                q(0.5),
+                q(0.95),
+                q(1.0)
+            );
+        }
+        format!(
+            "studio frame time over {} frames with the viewport at {}×{} and a rollout playing: mean {:.1} ms ({:.0} fps), p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms; {:.1} new viewport images/s",
+            v.len(),
+            size.0,
+            size.1,
+            mean,
+            1e3 / mean,
+            q(0.5),
+            q(0.95),
+            q(1.0),
+            (self.viewport_frames.1 - self.viewport_frames.0) as f64 / secs
+        )
+    }
 }
 
 impl ScreenshotWrapper {
@@ -361,6 +483,32 @@ impl ScreenshotWrapper {
 impl eframe::App for ScreenshotWrapper {
     fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         self.app.ui(ui, frame);
+        if let Some(b) = &mut self.bench {
+            let ctx = ui.ctx().clone();
+            let snap = self.app.rollout.snapshot();
+            if !b.annotate && snap.episode.is_some() {
+                // Keep a rollout playing for as long as the measurement runs.
+                self.app.rollout.send(RolloutCommand::Reset);
+                self.app.rollout.send(RolloutCommand::Play);
+            }
+            if snap.playing || b.annotate {
+                let now = std::time::Instant::now();
+                if let Some(t) = b.last {
+                    b.intervals.push((now - t).as_secs_f64());
+                } else {
+                    b.started = Some(now);
+                    b.viewport_frames.0 = snap.frame_id;
+                }
+                b.last = Some(now);
+                b.viewport_frames.1 = snap.frame_id;
+            }
+            if b.intervals.len() >= b.want {
+                let (images, textures) = self.app.annotate.session.as_ref().map(|s| (s.rows.len(), s.cached_textures())).unwrap_or((0, 0));
+                println!("{}", b.report(self.app.state.render_size, images, textures));
+                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+            }
+            ctx.request_repaint();
+        }
         let Some(path) = self.shot.clone() else {
             return;
         };

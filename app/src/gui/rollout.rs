@@ -3,9 +3,11 @@
 //! takes commands (load, play, pause, step, reset, view) and publishes a snapshot the UI
 //! draws. No egui in here: the UI only reads [`RolloutSnapshot`] and sends [`RolloutCommand`].
 
+use crate::jobs::sim::{step_record, Actor, SimPolicy};
+use crate::record::RolloutRecorder;
+pub use crate::record::DenoiseTrace;
 use dexdiff_core::{PlanTuple, Pose};
-use dexdiff_policy::{Controller, Policy};
-use dexdiff_sim::expert::{self, Expert, NoiseConfig};
+use dexdiff_policy::Policy;
 use dexdiff_sim::render::{CameraModel, Renderer, RgbImage, View};
 use dexdiff_sim::{scenarios, Env, EnvConfig, EpisodeInfo, RobotSource};
 use serde::{Deserialize, Serialize};
@@ -76,37 +78,6 @@ pub enum RolloutCommand {
     Shutdown,
 }
 
-/// The denoising trace of the chunk sampled at `step`: A^k for k = K … 0.
-#[derive(Debug, Clone)]
-pub struct DenoiseTrace {
-    pub step: usize,
-    /// The gripper position the chunk starts from (the path is drawn from here).
-    pub tcp_pos: [f64; 3],
-    /// Metres per unit of a translation action (the env's action scale).
-    pub max_translation: f64,
-    pub iterations: Vec<(usize, Vec<Vec<f64>>)>,
-    /// Index in the chunk of the first executed action (T_o − 1).
-    pub first_executed: usize,
-    pub executed: usize,
-}
-
-impl DenoiseTrace {
-    /// The gripper path (world positions) that chunk `A^k` would drive, from the current tcp.
-    pub fn path(&self, iteration: usize) -> Vec<[f64; 3]> {
-        let mut p = self.tcp_pos;
-        let mut out = vec![p];
-        if let Some((_, chunk)) = self.iterations.get(iteration) {
-            for a in &chunk[self.first_executed.min(chunk.len())..] {
-                for i in 0..3 {
-                    p[i] += a[i].clamp(-1.0, 1.0) * self.max_translation;
-                }
-                out.push(p);
-            }
-        }
-        out
-    }
-}
-
 /// Everything the UI shows about the rollout; replaced wholesale after each change.
 #[derive(Debug, Clone, Default)]
 pub struct RolloutSnapshot {
@@ -152,13 +123,13 @@ pub struct RolloutSession {
 }
 
 impl RolloutSession {
-    pub fn start(width: usize, height: usize, repaint: impl Fn() + Send + 'static) -> Self {
+    pub fn start(width: usize, height: usize, recorder: Option<Box<dyn RolloutRecorder>>, repaint: impl Fn() + Send + 'static) -> Self {
         let (tx, rx) = std::sync::mpsc::channel();
         let snapshot = Arc::new(Mutex::new(RolloutSnapshot::default()));
         let snap = snapshot.clone();
         let thread = std::thread::Builder::new()
             .name("rollout".into())
-            .spawn(move || Worker::new(snap, Box::new(repaint), width, height).run(rx))
+            .spawn(move || Worker::new(snap, Box::new(repaint), width, height, recorder).run(rx))
             .expect("spawn the rollout thread");
         Self { tx, snapshot, thread: Some(thread) }
     }
@@ -181,12 +152,6 @@ impl Drop for RolloutSession {
     }
 }
 
-enum Actor {
-    Zero,
-    Expert(Box<dyn Expert + Send>),
-    Policy(Box<Controller>),
-}
-
 struct Worker {
     snap: Arc<Mutex<RolloutSnapshot>>,
     repaint: Box<dyn Fn() + Send>,
@@ -203,11 +168,13 @@ struct Worker {
     obs: Vec<f64>,
     prev_reward: Option<f64>,
     state: RolloutSnapshot,
+    recorder: Option<Box<dyn RolloutRecorder>>,
 }
 
 impl Worker {
-    fn new(snap: Arc<Mutex<RolloutSnapshot>>, repaint: Box<dyn Fn() + Send>, width: usize, height: usize) -> Self {
+    fn new(snap: Arc<Mutex<RolloutSnapshot>>, repaint: Box<dyn Fn() + Send>, width: usize, height: usize, recorder: Option<Box<dyn RolloutRecorder>>) -> Self {
         Self {
+            recorder,
             snap,
             repaint,
             size: (width, height),
@@ -334,20 +301,18 @@ impl Worker {
         };
         self.obs = env.reset_with_plan(req.seed, plan.clone())?;
         self.prev_reward = None;
-        let mut target = None;
-        self.actor = match req.controller {
-            ControllerChoice::Zero => Actor::Zero,
-            ControllerChoice::Expert => Actor::Expert(expert::for_plan(env, &plan, NoiseConfig::NONE, req.seed)),
-            ControllerChoice::Policy => {
-                let policy = self.policy.as_ref().map(|p| p.1.clone()).ok_or_else(|| anyhow::anyhow!("no policy loaded"))?;
-                let mut c = Controller::new(policy, req.seed);
-                c.trace = true;
-                c.reset(req.target_return);
-                target = Some(c.rtg);
-                Actor::Policy(Box::new(c))
-            }
+        let kind = match req.controller {
+            ControllerChoice::Zero => SimPolicy::Zero,
+            ControllerChoice::Expert => SimPolicy::Expert,
+            ControllerChoice::Policy => SimPolicy::Policy,
         };
+        let policy = self.policy.as_ref().map(|p| p.1.clone()).filter(|_| kind == SimPolicy::Policy);
+        self.actor = Actor::new(kind, env, &plan, req.seed, policy, req.target_return, true)?;
+        let target = self.actor.return_to_go();
         self.plan = Some(plan.clone());
+        if let Some(r) = &mut self.recorder {
+            r.begin(&env.spec().name, req.seed, &plan.to_string(), req.controller.label());
+        }
         let cameras = env.spec().cameras.iter().map(|c| c.name.clone()).collect();
         self.state = RolloutSnapshot {
             loaded: Some(req.clone()),
@@ -374,33 +339,16 @@ impl Worker {
             self.publish();
             return Ok(());
         }
-        let (a, rtg): (Vec<f64>, Option<f64>) = match &mut self.actor {
-            Actor::Zero => (vec![0.0; 6], None),
-            Actor::Expert(e) => (e.act(env).to_vec(), None),
-            Actor::Policy(c) => {
-                let a = c.act(&self.obs, self.prev_reward)?;
-                (a, Some(c.rtg))
+        let (a, rtg, trace) = self.actor.act(env, &self.obs, self.prev_reward)?;
+        if let Some(t) = trace {
+            if let Some(r) = &mut self.recorder {
+                r.denoise(&t);
             }
-        };
-        if let Actor::Policy(c) = &self.actor {
-            if let Some(s) = &c.last_sample {
-                let fresh = self.state.denoise.as_ref().map(|d| d.iterations.last().map(|x| &x.1) != Some(&s.chunk)).unwrap_or(true);
-                if fresh && !s.trace.is_empty() {
-                    let tcp = env.tcp_pose().pos;
-                    self.state.denoise = Some(DenoiseTrace {
-                        step: env.step_count,
-                        tcp_pos: [tcp.x, tcp.y, tcp.z],
-                        max_translation: env.spec().controller.max_translation,
-                        iterations: s.trace.clone(),
-                        first_executed: c.policy.cfg.obs_horizon - 1,
-                        executed: c.policy.cfg.action_horizon,
-                    });
-                }
-            }
+            self.state.denoise = Some(t);
         }
         let r = env.step(&a)?;
         self.prev_reward = Some(r.reward);
-        self.obs = r.obs;
+        self.obs = r.obs.clone();
         self.state.rewards.push(r.reward);
         self.state.distance.push(r.distance_error);
         let so_far: f64 = self.state.rewards.iter().sum();
@@ -408,6 +356,12 @@ impl Worker {
             self.state.rtg.push(v);
         }
         self.state.step = env.step_count;
+        if let Some(rec) = &mut self.recorder {
+            rec.step(&step_record(env, &r, so_far, rtg));
+            if let Some(info) = &r.episode {
+                rec.end(info);
+            }
+        }
         if r.episode.is_some() {
             self.state.episode = r.episode;
             self.playing = false;

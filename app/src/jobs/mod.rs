@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod collect;
+pub mod corpus;
 pub mod dataset;
 pub mod eval;
 pub mod expert;
@@ -25,6 +26,12 @@ pub enum JobSpec {
     Collect(collect::CollectConfig),
     Train(train::TrainJob),
     Eval(eval::EvalJob),
+    #[serde(rename = "corpus-import")]
+    CorpusImport(corpus::ImportJob),
+    #[serde(rename = "corpus-export")]
+    CorpusExport(corpus::ExportJob),
+    #[serde(rename = "corpus-render")]
+    CorpusRender(corpus::RenderJob),
 }
 
 /// What a finished job reports: one line for people, the full report as JSON, and the
@@ -46,6 +53,9 @@ impl JobSpec {
             JobSpec::Collect(_) => "collect",
             JobSpec::Train(_) => "train",
             JobSpec::Eval(_) => "eval",
+            JobSpec::CorpusImport(_) => "corpus import",
+            JobSpec::CorpusExport(_) => "corpus export",
+            JobSpec::CorpusRender(_) => "corpus render",
         }
     }
 
@@ -57,6 +67,9 @@ impl JobSpec {
             JobSpec::Collect(c) => format!("collect {} × {} → {}", c.scenario, c.episodes, c.out.display()),
             JobSpec::Train(t) => format!("train {} on {} → {}", t.method.as_str(), t.data.display(), t.out.display()),
             JobSpec::Eval(e) => format!("eval {} on {} × {}", e.checkpoint.display(), e.scenario, e.episodes),
+            JobSpec::CorpusImport(j) => format!("import {} path(s) into {}", j.paths.len(), j.corpus.display()),
+            JobSpec::CorpusExport(j) => format!("export {} as {:?} → {}", j.corpus.display(), j.format, j.out.display()),
+            JobSpec::CorpusRender(j) => format!("render {} scene images → {}", j.n, j.out.display()),
         }
     }
 
@@ -87,6 +100,23 @@ impl JobSpec {
                 let r = eval::run(e, progress)?;
                 let files = e.out.iter().flat_map(|p| [p.clone(), p.with_extension("config.json")]).collect();
                 out(eval::summary(&r), vec![], &r, files)
+            }
+            JobSpec::CorpusImport(j) => {
+                let r = corpus::import(j, progress)?;
+                let details = r.skipped.iter().map(|(p, why)| format!("skipped {}: {why}", p.display())).collect();
+                out(format!("imported {} images into {} ({} duplicates, {} skipped)", r.added, j.corpus.display(), r.duplicates, r.skipped.len()), details, &r, vec![j.corpus.clone()])
+            }
+            JobSpec::CorpusExport(j) => {
+                let r = corpus::run_export(j, progress)?;
+                out(corpus::export_summary(j, &r), vec![], &r, r.files.clone())
+            }
+            JobSpec::CorpusRender(j) => {
+                let r = corpus::render(j, progress)?;
+                let s = format!(
+                    "rendered {} images into {} and imported {} as oracle-labelled drafts ({} duplicates, {} skipped) in {:.1} s ({:.1} images/s)",
+                    r.rendered, r.out.display(), r.import.added, r.import.duplicates, r.import.skipped.len(), r.wall_time_s, r.images_per_s
+                );
+                out(s, vec![], &r, vec![j.out.clone()])
             }
         }
     }
