@@ -56,6 +56,13 @@ struct WindowArgs {
     /// Open this annotation corpus in the Annotate panel.
     #[arg(long)]
     corpus: Option<PathBuf>,
+    /// The window renderer: wgpu (default) or glow (OpenGL; several times faster where the
+    /// GPU is a software rasterizer, e.g. Mesa llvmpipe under Xvfb).
+    #[arg(long, default_value = "wgpu")]
+    renderer: String,
+    /// The window size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "1500x950")]
+    window: String,
 }
 
 #[derive(Subcommand, Debug)]
@@ -267,6 +274,14 @@ enum BenchWhat {
         #[arg(long, default_value_t = 40)]
         train_steps: usize,
     },
+    /// Corpus import, label save latency and export times on a folder of images.
+    Corpus {
+        #[arg(long)]
+        images: PathBuf,
+        /// Scratch folder (replaced).
+        #[arg(long, default_value = "out/bench-corpus")]
+        work: PathBuf,
+    },
     /// Env steps/s, OSC cost against a bare mj_step, render frames/s.
     Sim {
         #[arg(long, default_value = "basic")]
@@ -376,6 +391,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 jobs::bench::print_policy(&b);
             }
         }
+        Job::Bench { what: BenchWhat::Corpus { images, work } } => {
+            let b = jobs::bench::corpus(&images, &work)?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&b)?);
+            } else {
+                jobs::bench::print_corpus(&b);
+            }
+        }
         Job::Bench { what: BenchWhat::Sim { scenario, actions, frames } } => {
             let b = jobs::bench::sim(&scenario, actions, frames)?;
             if cli.json {
@@ -407,8 +430,19 @@ fn open_window(w: WindowArgs) -> anyhow::Result<()> {
         Some(other) => anyhow::bail!("--panel takes rollout, annotate or jobs, not '{other}'"),
     };
     let scenario = w.scenario.or_else(|| w.bench_frames.filter(|_| panel != Some(gui::Panel::Annotate)).map(|_| "basic".to_string()));
+    let glow = match w.renderer.as_str() {
+        "wgpu" => false,
+        "glow" => true,
+        other => anyhow::bail!("--renderer takes wgpu or glow, not '{other}'"),
+    };
+    let window = w
+        .window
+        .split_once('x')
+        .and_then(|(a, b)| Some([a.parse::<f32>().ok()?, b.parse::<f32>().ok()?]))
+        .filter(|[a, b]| *a >= 400.0 && *b >= 300.0)
+        .ok_or_else(|| anyhow::anyhow!("--window takes WIDTHxHEIGHT (at least 400x300), e.g. 1500x950"))?;
     let rollout = scenario.map(|scenario| RolloutRequest { scenario, seed: w.seed, controller, checkpoint: w.checkpoint, target_return: None, plan: None });
-    gui::run(gui::GuiOptions { rollout, play: w.play, screenshot: w.screenshot, panel, rrd: w.rrd, bench_frames: w.bench_frames, corpus: w.corpus })
+    gui::run(gui::GuiOptions { rollout, play: w.play, screenshot: w.screenshot, panel, rrd: w.rrd, bench_frames: w.bench_frames, corpus: w.corpus, glow, window })
 }
 
 /// Runs a job and prints its one-line summary (or its report as JSON).

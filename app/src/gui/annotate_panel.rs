@@ -343,6 +343,11 @@ impl AnnotateSession {
         }
     }
 
+    /// Thumbnails asked of the decoder and not back yet.
+    pub fn pending_thumbnails(&self) -> usize {
+        self.pending.len()
+    }
+
     /// Thumbnails currently held as textures (bounded by the cache size).
     pub fn cached_textures(&self) -> usize {
         self.thumbs.len()

@@ -329,7 +329,7 @@ impl eframe::App for StudioApp {
         eframe::set_value(storage, eframe::APP_KEY, &self.state);
     }
 
-    fn on_exit(&mut self) {
+    fn on_exit(&mut self, _gl: Option<&eframe::glow::Context>) {
         self.runner.cancel_all_and_wait();
     }
 }
@@ -351,6 +351,10 @@ pub struct GuiOptions {
     pub bench_frames: Option<usize>,
     /// Open this annotation corpus in the Annotate panel.
     pub corpus: Option<PathBuf>,
+    /// Use egui's OpenGL renderer instead of wgpu (much faster on a software rasterizer).
+    pub glow: bool,
+    /// The window's inner size.
+    pub window: [f32; 2],
 }
 
 /// Opens the studio window. Without a display it returns a clear error instead of panicking.
@@ -364,15 +368,22 @@ pub fn run(opts: GuiOptions) -> anyhow::Result<()> {
     }
     let recorder = opts.rrd.as_deref().map(crate::record::open_rrd).transpose()?;
     let options = eframe::NativeOptions {
-        renderer: eframe::Renderer::Wgpu,
-        viewport: egui::ViewportBuilder::default().with_title("DexDiff Studio").with_inner_size([1500.0, 950.0]).with_min_inner_size([800.0, 560.0]),
+        renderer: if opts.glow { eframe::Renderer::Glow } else { eframe::Renderer::Wgpu },
+        viewport: egui::ViewportBuilder::default().with_title("DexDiff Studio").with_inner_size(opts.window).with_min_inner_size([800.0, 560.0]),
         ..Default::default()
     };
+    let mut options = options;
+    if opts.bench_frames.is_some() {
+        // A benchmark measures the studio, not the display's refresh.
+        options.wgpu_options.surface.present_mode = eframe::wgpu::PresentMode::AutoNoVsync;
+    }
     eframe::run_native(
         "dexdiff-studio",
         options,
         Box::new(move |cc| {
-            let mut state: StudioState = cc.storage.and_then(|s| eframe::get_value(s, eframe::APP_KEY)).unwrap_or_default();
+            // Benchmarks and screenshots start from the defaults, so they do not depend on the last session.
+            let fresh = opts.bench_frames.is_some() || opts.screenshot.is_some();
+            let mut state: StudioState = if fresh { StudioState::default() } else { cc.storage.and_then(|s| eframe::get_value(s, eframe::APP_KEY)).unwrap_or_default() };
             if let Some(p) = opts.panel {
                 state.panel = p;
             }
@@ -431,6 +442,9 @@ struct FrameBench {
     annotate: bool,
     last: Option<std::time::Instant>,
     intervals: Vec<f64>,
+    /// Time spent building the UI each frame (the rest is egui's tessellation and the GPU).
+    ui_times: Vec<f64>,
+    reported: bool,
     viewport_frames: (u64, u64),
     started: Option<std::time::Instant>,
 }
@@ -442,9 +456,10 @@ impl FrameBench {
         let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize] * 1e3;
         let mean = v.iter().sum::<f64>() / v.len() as f64 * 1e3;
         let secs = self.started.map(|t| t.elapsed().as_secs_f64()).unwrap_or(1.0);
+        let ui_ms = self.ui_times.iter().sum::<f64>() / self.ui_times.len().max(1) as f64 * 1e3;
         if self.annotate {
             return format!(
-                "studio frame time over {} frames scrolling the Annotate grid of {images} images ({textures} thumbnails cached): mean {:.1} ms ({:.0} fps), p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms",
+                "studio frame time over {} frames scrolling the Annotate grid of {images} images ({textures} thumbnails cached): mean {:.1} ms ({:.0} fps), p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms; building the UI {ui_ms:.2} ms of it",
                 v.len(),
                 mean,
                 1e3 / mean,
@@ -454,7 +469,7 @@ impl FrameBench {
             );
         }
         format!(
-            "studio frame time over {} frames with the viewport at {}×{} and a rollout playing: mean {:.1} ms ({:.0} fps), p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms; {:.1} new viewport images/s",
+            "studio frame time over {} frames with the viewport at {}×{} and a rollout playing: mean {:.1} ms ({:.0} fps), p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms; building the UI {ui_ms:.2} ms of it; {:.1} new viewport images/s",
             v.len(),
             size.0,
             size.1,
@@ -476,7 +491,8 @@ impl ScreenshotWrapper {
             return true;
         }
         let loaded = !self.expect_rollout || (s.loaded.is_some() && s.frame.is_some());
-        s.busy.is_none() && loaded && (!self.play || s.episode.is_some())
+        let thumbnails = self.app.annotate.session.as_ref().is_none_or(|a| a.pending_thumbnails() == 0);
+        s.busy.is_none() && loaded && thumbnails && (!self.play || s.episode.is_some())
     }
 }
 
@@ -500,9 +516,11 @@ impl eframe::App for ScreenshotWrapper {
                     b.viewport_frames.0 = snap.frame_id;
                 }
                 b.last = Some(now);
+                b.ui_times.push(self.app.last_frame_s as f64);
                 b.viewport_frames.1 = snap.frame_id;
             }
-            if b.intervals.len() >= b.want {
+            if b.intervals.len() >= b.want && !b.reported {
+                b.reported = true;
                 let (images, textures) = self.app.annotate.session.as_ref().map(|s| (s.rows.len(), s.cached_textures())).unwrap_or((0, 0));
                 println!("{}", b.report(self.app.state.render_size, images, textures));
                 ctx.send_viewport_cmd(egui::ViewportCommand::Close);
@@ -538,7 +556,7 @@ impl eframe::App for ScreenshotWrapper {
         self.app.save(storage);
     }
 
-    fn on_exit(&mut self) {
-        self.app.on_exit();
+    fn on_exit(&mut self, gl: Option<&eframe::glow::Context>) {
+        self.app.on_exit(gl);
     }
 }

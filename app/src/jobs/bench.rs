@@ -161,3 +161,64 @@ pub fn print_policy(b: &PolicyBench) {
         println!("| training, batch {} | {t} | {sps:.0} samples/s |", b.batch_size);
     }
 }
+
+#[derive(Debug, Serialize)]
+pub struct CorpusBench {
+    pub images: usize,
+    pub import_s: f64,
+    /// One label save (a transaction with its event, fsync'd): what each keystroke costs.
+    pub save_label_ms: f64,
+    pub submit_ms: f64,
+    pub list_all_ms: f64,
+    pub export_s: Vec<(String, f64)>,
+}
+
+/// Import `images` into a fresh corpus, label, submit and accept every image, then export it
+/// in every format, timing each stage.
+pub fn corpus(images: &std::path::Path, work: &std::path::Path) -> anyhow::Result<CorpusBench> {
+    use dexdiff_annotate::export::{export, ExportFormat, ExportOptions};
+    use dexdiff_annotate::{Corpus, ImageFilter, Label, ReviewState};
+    let _ = std::fs::remove_dir_all(work);
+    let files = dexdiff_annotate::import::list_images(images)?;
+    let mut c = Corpus::open(&work.join("corpus"))?;
+    let t0 = Instant::now();
+    let r = dexdiff_annotate::import::import_files(&mut c, &files, "bench", |_, _| true)?;
+    let import_s = t0.elapsed().as_secs_f64();
+    let t = dexdiff_core::PlanTuple::new(dexdiff_core::Direction::Right, "book", dexdiff_core::Structure::Edge);
+    let label = Label::of_plan(&t, dexdiff_planner::canonical_sentence(&t));
+    let t0 = Instant::now();
+    let rows = c.images(&ImageFilter::default())?;
+    let list_all_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let t0 = Instant::now();
+    for row in &rows {
+        c.save_label(row.id, "ann", &label, false)?;
+    }
+    let save_label_ms = t0.elapsed().as_secs_f64() * 1e3 / rows.len().max(1) as f64;
+    let t0 = Instant::now();
+    for row in &rows {
+        c.set_state(row.id, ReviewState::Submitted, "ann", None)?;
+    }
+    let submit_ms = t0.elapsed().as_secs_f64() * 1e3 / rows.len().max(1) as f64;
+    for row in &rows {
+        c.set_state(row.id, ReviewState::Accepted, "rev", None)?;
+    }
+    let mut export_s = vec![];
+    for f in [ExportFormat::Jsonl, ExportFormat::Llava, ExportFormat::Imagefolder] {
+        let t0 = Instant::now();
+        export(&c, &ExportOptions { format: f, out: work.join(format!("export-{f:?}")), seed: 0, include_submitted: false })?;
+        export_s.push((format!("{f:?}").to_lowercase(), t0.elapsed().as_secs_f64()));
+    }
+    Ok(CorpusBench { images: r.added, import_s, save_label_ms, submit_ms, list_all_ms, export_s })
+}
+
+pub fn print_corpus(b: &CorpusBench) {
+    println!("| what ({} images) | time |", b.images);
+    println!("|---|---|");
+    println!("| import (hash, full decode, copy, one transaction each) | {:.2} s |", b.import_s);
+    println!("| list every image (the grid's query) | {:.1} ms |", b.list_all_ms);
+    println!("| save one label (transaction + event, fsync) | {:.2} ms |", b.save_label_ms);
+    println!("| submit one label (checks + transaction) | {:.2} ms |", b.submit_ms);
+    for (f, s) in &b.export_s {
+        println!("| export {f} (accepted labels) | {s:.2} s |");
+    }
+}
