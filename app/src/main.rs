@@ -192,6 +192,31 @@ enum Job {
         #[command(subcommand)]
         what: CorpusWhat,
     },
+    /// A planner's answer for one scene image.
+    Plan {
+        #[arg(long)]
+        image: PathBuf,
+        /// The scene the image shows (its camera model measures the table).
+        #[arg(long, default_value = "basic")]
+        scenario: String,
+        #[arg(long, default_value = "front")]
+        camera: String,
+        #[arg(long, default_value = "How to grasp the book?")]
+        prompt: String,
+        #[arg(long, default_value = "heuristic")]
+        planner: String,
+    },
+    /// A planner over a corpus's rendered images, compared with their labels.
+    EvalPlanner {
+        #[arg(long)]
+        corpus: PathBuf,
+        #[arg(long, default_value = "heuristic")]
+        planner: String,
+        #[arg(long, default_value_t = 0)]
+        limit: usize,
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Datasets.
     Dataset {
         #[command(subcommand)]
@@ -374,6 +399,24 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 jobs::corpus::print_stats(&s);
             }
+        }
+        Job::Plan { image, scenario, camera, prompt, planner } => {
+            if planner != "heuristic" {
+                anyhow::bail!("planner '{planner}' is not available: this build has the heuristic planner (the vision-language planner is not built yet)");
+            }
+            let (p, ms) = jobs::planner::plan_image(&image, &scenario, &camera, &prompt)?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&serde_json::json!({"plan": p, "ms": ms}))?);
+            } else {
+                println!("{} → {} ({:.1} ms)", prompt, p.sentence, ms);
+                println!("  tuple: {}", p.plan.map(|t| t.to_string()).unwrap_or_else(|| "none".into()));
+                for r in &p.readings {
+                    println!("  {:>5}: {}", r.direction.to_string(), r.structure.map(|s| format!("{s} at {:.3} m", r.distance.unwrap_or(0.0))).unwrap_or_else(|| "nothing within reach".into()));
+                }
+            }
+        }
+        Job::EvalPlanner { corpus, planner, limit, out } => {
+            run_spec(JobSpec::EvalPlanner(jobs::planner::EvalPlannerJob { corpus, planner, limit, out }), cli.json, progress.as_ref())?;
         }
         Job::Dataset { what: DatasetWhat::Inspect { root } } => {
             let r = jobs::dataset::inspect(&root)?;

@@ -1,6 +1,7 @@
 //! The shared vocabulary of DexDiff Studio: poses, plan tuples, scenario specs and the
 //! observation layout. Everything here is plain data; no physics, no networks.
 
+pub mod camera;
 pub mod dataset;
 pub mod obs;
 pub mod plan;

@@ -1,7 +1,8 @@
 //! The task planner's language: the plan vocabulary, the canonical sentence, the paraphrases
 //! people write, and the semantic parser from a sentence to the plan tuple that conditions
-//! the policy. (The planners themselves come with the planner issue.)
+//! the policy; and the heuristic planner (the paper's baseline), from the image alone.
 
+pub mod heuristic;
 pub mod language;
 
 pub use language::{canonical_sentence, no_plan_sentence, paraphrase, parse, prompt, ParseError, Parsed, ParsedPlan};

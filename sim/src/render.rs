@@ -109,53 +109,32 @@ impl Renderer {
 
 /// Where a view's camera is and how it sees: enough to draw overlays (goal pose, object
 /// frame, a planned gripper path) over a rendered image.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CameraModel {
-    pub pos: Vector3<f64>,
-    /// Columns: image right, image up, backwards (MuJoCo cameras look along −z).
-    pub mat: Matrix3<f64>,
-    pub fovy_deg: f64,
-}
+pub type CameraModel = dexdiff_core::camera::Pinhole;
 
-impl CameraModel {
-    /// The camera of `view` in the current state of `data` (after kinematics).
-    pub fn of_view<M: mujoco_rs::wrappers::mj_model::traits::ModelType>(model: &MjModel, data: &MjData<M>, view: View) -> Self {
-        match view {
-            View::Fixed(id) => {
-                let ncam = model.ffi().ncam as usize;
-                // SAFETY: cam_fovy has ncam entries for the lifetime of the model.
-                let fovy = unsafe { crate::raw::view(model.ffi().cam_fovy, ncam, 1) }[id];
-                Self { pos: Vector3::from(data.cam_xpos()[id]), mat: Matrix3::from_row_slice(&data.cam_xmat()[id]), fovy_deg: fovy }
-            }
-            View::Orbit { lookat, azimuth, elevation, distance } => {
-                // MuJoCo's free camera (mjv_updateCamera): forward from azimuth/elevation,
-                // placed `distance` behind the look-at point, with world z as its up hint.
-                let (az, el) = (azimuth.to_radians(), elevation.to_radians());
-                let fwd = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
-                let up = Vector3::new(-el.sin() * az.cos(), -el.sin() * az.sin(), el.cos());
-                let right = fwd.cross(&up);
-                let pos = Vector3::from(lookat) - distance * fwd;
-                Self { pos, mat: Matrix3::from_columns(&[right, up, -fwd]), fovy_deg: model.ffi().vis.global.fovy as f64 }
-            }
+/// The camera of `view` in the current state of `data` (after kinematics).
+pub fn camera_of_view<M: mujoco_rs::wrappers::mj_model::traits::ModelType>(model: &MjModel, data: &MjData<M>, view: View) -> CameraModel {
+    match view {
+        View::Fixed(id) => {
+            let ncam = model.ffi().ncam as usize;
+            // SAFETY: cam_fovy has ncam entries for the lifetime of the model.
+            let fovy = unsafe { crate::raw::view(model.ffi().cam_fovy, ncam, 1) }[id];
+            CameraModel { pos: Vector3::from(data.cam_xpos()[id]), mat: Matrix3::from_row_slice(&data.cam_xmat()[id]), fovy_deg: fovy }
         }
-    }
-
-    /// Pixel coordinates of world point `p` in a `width`×`height` image, None behind the camera.
-    pub fn project(&self, width: usize, height: usize, p: &Vector3<f64>) -> Option<(f64, f64)> {
-        project(&self.pos, &self.mat, self.fovy_deg, width, height, p)
+        View::Orbit { lookat, azimuth, elevation, distance } => {
+            // MuJoCo's free camera (mjv_updateCamera): forward from azimuth/elevation,
+            // placed `distance` behind the look-at point, with world z as its up hint.
+            let (az, el) = (azimuth.to_radians(), elevation.to_radians());
+            let fwd = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+            let up = Vector3::new(-el.sin() * az.cos(), -el.sin() * az.sin(), el.cos());
+            let right = fwd.cross(&up);
+            let pos = Vector3::from(lookat) - distance * fwd;
+            CameraModel { pos, mat: Matrix3::from_columns(&[right, up, -fwd]), fovy_deg: model.ffi().vis.global.fovy as f64 }
+        }
     }
 }
 
 /// Pinhole model of a MuJoCo camera: where a world point lands in the image (pixels,
 /// origin top-left), or None behind the camera.
 pub fn project(cam_pos: &Vector3<f64>, cam_mat: &Matrix3<f64>, fovy_deg: f64, width: usize, height: usize, p: &Vector3<f64>) -> Option<(f64, f64)> {
-    // MuJoCo cameras look along their −z, with x to the image right and y up.
-    let local = cam_mat.transpose() * (p - cam_pos);
-    if local.z >= -1e-9 {
-        return None;
-    }
-    let f = (height as f64 / 2.0) / (fovy_deg.to_radians() / 2.0).tan();
-    let u = width as f64 / 2.0 + f * local.x / -local.z;
-    let v = height as f64 / 2.0 - f * local.y / -local.z;
-    Some((u, v))
+    CameraModel { pos: *cam_pos, mat: *cam_mat, fovy_deg }.project(width, height, p)
 }

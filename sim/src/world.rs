@@ -100,13 +100,7 @@ fn rgba(c: [f32; 4]) -> String {
     format!("{} {} {} {}", c[0], c[1], c[2], c[3])
 }
 
-/// Camera axes for MuJoCo's `xyaxes` (x = image right, y = image up) looking from `pos` at `target`.
-pub fn camera_axes(pos: [f64; 3], target: [f64; 3]) -> (Vector3<f64>, Vector3<f64>) {
-    let f = (Vector3::from(target) - Vector3::from(pos)).normalize();
-    let right = f.cross(&Vector3::z()).normalize();
-    let up = right.cross(&f);
-    (right, up)
-}
+pub use dexdiff_core::camera::look_at_axes as camera_axes;
 
 /// The scene (everything but the robot) as MJCF.
 pub fn scene_xml(spec: &ScenarioSpec, obj: &ObjectParams) -> String {

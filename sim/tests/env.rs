@@ -3,7 +3,7 @@
 
 use dexdiff_core::{Direction, PlanTuple, Pose, Structure};
 use dexdiff_sim::expert::{rollout, NoiseConfig};
-use dexdiff_sim::render::{project, CameraModel, Renderer, View};
+use dexdiff_sim::render::{project, Renderer, View};
 use dexdiff_sim::world::GRIPPER_OPEN;
 use dexdiff_sim::{scenarios, Env, EnvConfig, RobotSource};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
@@ -191,7 +191,7 @@ fn the_orbit_camera_model_matches_what_the_renderer_draws() {
         let view = View::Orbit { lookat: [obj.pos.x, obj.pos.y, obj.pos.z], azimuth, elevation, distance: 1.2 };
         r.set_view(e.world.model(), view);
         let img = r.render(&mut e.world.data).unwrap();
-        let cam = CameraModel::of_view(e.world.model(), &e.world.data, view);
+        let cam = dexdiff_sim::render::camera_of_view(e.world.model(), &e.world.data, view);
         // The look-at point projects to the image centre, and the book's top is book-coloured.
         let (cu, cv) = cam.project(w, h, &obj.pos).unwrap();
         assert!((cu - w as f64 / 2.0).abs() < 0.5 && (cv - h as f64 / 2.0).abs() < 0.5, "({cu}, {cv})");
@@ -207,6 +207,10 @@ fn the_orbit_camera_model_matches_what_the_renderer_draws() {
     }
     // The fixed camera's model agrees with the spec's camera.
     let id = e.world.idx.camera("front").unwrap();
-    let cam = CameraModel::of_view(e.world.model(), &e.world.data, View::Fixed(id));
-    assert_eq!(cam.fovy_deg, e.spec().camera("front").unwrap().fovy);
+    let cam = dexdiff_sim::render::camera_of_view(e.world.model(), &e.world.data, View::Fixed(id));
+    let spec_cam = e.spec().camera("front").unwrap();
+    assert_eq!(cam.fovy_deg, spec_cam.fovy);
+    // And the camera built from the spec alone (what the planner has) is the same camera.
+    let from_spec = dexdiff_core::camera::Pinhole::look_at(spec_cam.pos, spec_cam.target, spec_cam.fovy);
+    assert!((from_spec.pos - cam.pos).norm() < 1e-9 && (from_spec.mat - cam.mat).norm() < 1e-6, "{from_spec:?} vs {cam:?}");
 }

@@ -402,7 +402,7 @@ impl Worker {
         let r = self.renderer.as_mut().unwrap();
         r.set_view(env.world.model(), view);
         let img = r.render(&mut env.world.data)?;
-        self.state.camera = Some(CameraModel::of_view(env.world.model(), &env.world.data, view));
+        self.state.camera = Some(dexdiff_sim::render::camera_of_view(env.world.model(), &env.world.data, view));
         self.state.frame = Some(Arc::new(img));
         self.state.frame_id += 1;
         Ok(())

@@ -8,6 +8,7 @@ pub mod corpus;
 pub mod dataset;
 pub mod eval;
 pub mod expert;
+pub mod planner;
 pub mod scenes;
 pub mod sim;
 pub mod train;
@@ -32,6 +33,8 @@ pub enum JobSpec {
     CorpusExport(corpus::ExportJob),
     #[serde(rename = "corpus-render")]
     CorpusRender(corpus::RenderJob),
+    #[serde(rename = "eval-planner")]
+    EvalPlanner(planner::EvalPlannerJob),
 }
 
 /// What a finished job reports: one line for people, the full report as JSON, and the
@@ -56,6 +59,7 @@ impl JobSpec {
             JobSpec::CorpusImport(_) => "corpus import",
             JobSpec::CorpusExport(_) => "corpus export",
             JobSpec::CorpusRender(_) => "corpus render",
+            JobSpec::EvalPlanner(_) => "eval-planner",
         }
     }
 
@@ -70,6 +74,7 @@ impl JobSpec {
             JobSpec::CorpusImport(j) => format!("import {} path(s) into {}", j.paths.len(), j.corpus.display()),
             JobSpec::CorpusExport(j) => format!("export {} as {:?} → {}", j.corpus.display(), j.format, j.out.display()),
             JobSpec::CorpusRender(j) => format!("render {} scene images → {}", j.n, j.out.display()),
+            JobSpec::EvalPlanner(j) => format!("eval-planner {} on {}", j.planner, j.corpus.display()),
         }
     }
 
@@ -117,6 +122,10 @@ impl JobSpec {
                     r.rendered, r.out.display(), r.import.added, r.import.duplicates, r.import.skipped.len(), r.wall_time_s, r.images_per_s
                 );
                 out(s, vec![], &r, vec![j.out.clone()])
+            }
+            JobSpec::EvalPlanner(j) => {
+                let r = planner::eval_planner(j, progress)?;
+                out(planner::summary(&r), vec![], &r, j.out.iter().cloned().collect())
             }
         }
     }
