@@ -176,7 +176,9 @@ pub fn plan(img: &Rgb, cam: &Pinhole, object: &str, cfg: &HeuristicConfig) -> He
         }
     };
     let mut readings = vec![];
+    let to_cam = direction_vectors(cam)[2].1;
     for (dir, d) in direction_vectors(cam) {
+        let towards_camera = d.dot(&to_cam) > 0.5;
         // From the centre: first leave the object (its half extent this way), then walk the
         // table until a wall, or until the table ends (the edge). Occluded stretches (the
         // arm) are stepped over; a long one means the direction cannot be read.
@@ -192,16 +194,16 @@ pub fn plan(img: &Rgb, cam: &Pinhole, object: &str, cfg: &HeuristicConfig) -> He
             s += cfg.step;
             let q = p + d * s;
             if half.is_none() {
-                // The arm may hide part of the object: step over it while measuring the object.
-                if !matches!(class_at(&Vector3::new(q.x, q.y, cfg.table_z + cfg.object_height)), PixelClass::Object | PixelClass::Occluder) {
+                if class_at(&Vector3::new(q.x, q.y, cfg.table_z + cfg.object_height)) != PixelClass::Object {
                     half = Some(s);
                 }
                 continue;
             }
-            // A wall is read at its top: a point at that height in front of the wall is seen
-            // over it, one in the wall is wall. (At table level a wall between the camera and
-            // the object hides the table in front of it and would read too close.)
-            if class_at(&Vector3::new(q.x, q.y, cfg.table_z + cfg.wall_height)) == PixelClass::Wall {
+            // A wall between the camera and the object is read at its top: a point at that
+            // height in front of the wall is seen over it, one in the wall is wall (at table
+            // level the wall hides the table in front of it and reads too close). Any other
+            // wall shows its foot on the table, read at table level.
+            if class_at(&Vector3::new(q.x, q.y, cfg.table_z + if towards_camera { cfg.wall_height } else { 0.0 })) == PixelClass::Wall {
                 found = Some((Structure::Wall, candidate.unwrap_or(s)));
                 break;
             }
