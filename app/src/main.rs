@@ -217,6 +217,33 @@ enum Job {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The operator flow on the simulated robot: propose, preview, approve (--approve), dispatch, audit.
+    Dispatch {
+        #[arg(long, default_value = "basic")]
+        scenario: String,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// oracle or heuristic (the vision-language planner is not built yet).
+        #[arg(long, default_value = "heuristic")]
+        planner: String,
+        /// The policy run to execute with (default: the scripted expert).
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        #[arg(long)]
+        operator: String,
+        /// Approve the previewed plan (without it the flow stops after the preview).
+        #[arg(long)]
+        approve: bool,
+        #[arg(long, default_value = "out/audit.sqlite")]
+        audit: PathBuf,
+    },
+    /// The dispatch audit log.
+    Audit {
+        #[arg(long)]
+        db: PathBuf,
+        #[arg(long)]
+        flow: Option<String>,
+    },
     /// Datasets.
     Dataset {
         #[command(subcommand)]
@@ -417,6 +444,36 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Job::EvalPlanner { corpus, planner, limit, out } => {
             run_spec(JobSpec::EvalPlanner(jobs::planner::EvalPlannerJob { corpus, planner, limit, out }), cli.json, progress.as_ref())?;
+        }
+        Job::Dispatch { scenario, seed, planner, checkpoint, operator, approve, audit } => {
+            let job = jobs::dispatch::DispatchJob { scenario, seed, planner, checkpoint, operator, approve, audit: audit.clone() };
+            let r = jobs::dispatch::run(&job)?;
+            let log = studio::dispatch::AuditLog::open(&audit)?;
+            let trail = log.entries(Some(&r.flow))?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&serde_json::json!({"report": r, "audit": trail}))?);
+            } else {
+                studio::dispatch::audit::print_trail(&trail);
+                println!(
+                    "dispatch {} on {} seed {}: {} — {:?}{}; audit {}",
+                    r.flow,
+                    job.scenario,
+                    job.seed,
+                    r.plan,
+                    r.stage,
+                    r.result.as_ref().map(|x| format!(" (success={:?}, D {:.3}, {} actions)", x.success, x.distance_error, x.steps)).unwrap_or_else(|| " (not approved: rerun with --approve)".into()),
+                    audit.display()
+                );
+            }
+        }
+        Job::Audit { db, flow } => {
+            let log = studio::dispatch::AuditLog::open(&db)?;
+            let trail = log.entries(flow.as_deref())?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&trail)?);
+            } else {
+                studio::dispatch::audit::print_trail(&trail);
+            }
         }
         Job::Dataset { what: DatasetWhat::Inspect { root } } => {
             let r = jobs::dataset::inspect(&root)?;

@@ -6,6 +6,7 @@ pub mod bench;
 pub mod collect;
 pub mod corpus;
 pub mod dataset;
+pub mod dispatch;
 pub mod eval;
 pub mod expert;
 pub mod planner;

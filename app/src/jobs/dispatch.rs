@@ -1,0 +1,114 @@
+//! `dispatch`: the whole operator flow on the simulated robot, headless: the planner proposes
+//! from the scene's start image, the plan is previewed in simulation, approved by the named
+//! operator (only with `--approve`), dispatched to `SimRobot`, and the audit trail printed.
+
+use crate::dispatch::{AuditLog, DispatchFlow, PlanRequest, SimRobot, Stage};
+use crate::jobs::sim::SimPolicy;
+use dexdiff_core::PlanTuple;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DispatchJob {
+    pub scenario: String,
+    pub seed: u64,
+    /// oracle (the scene's designed plan) or heuristic (from the rendered start image).
+    pub planner: String,
+    pub checkpoint: Option<PathBuf>,
+    pub operator: String,
+    pub approve: bool,
+    pub audit: PathBuf,
+}
+
+#[derive(Debug, Serialize)]
+pub struct DispatchReport {
+    pub flow: String,
+    pub stage: Stage,
+    pub plan: String,
+    pub sentence: String,
+    pub plan_hash: String,
+    pub preview_hash: Option<String>,
+    pub preview_success: Option<bool>,
+    pub result: Option<crate::dispatch::ExecutionReport>,
+    pub audit: PathBuf,
+}
+
+/// The planner's proposal for the scene's start state.
+pub fn propose_plan(scenario: &str, seed: u64, planner: &str) -> anyhow::Result<(PlanTuple, String)> {
+    let spec = dexdiff_sim::scenarios::load(scenario)?;
+    match planner {
+        "oracle" => {
+            let t = dexdiff_sim::env::default_plan(&spec);
+            Ok((t.clone(), dexdiff_planner::canonical_sentence(&t)))
+        }
+        "heuristic" => {
+            use dexdiff_sim::render::{Renderer, View};
+            let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec: spec.clone(), robot: dexdiff_sim::RobotSource::Builtin })?;
+            env.reset(seed)?;
+            let size = 224;
+            let mut r = Renderer::new(env.world.model(), size, size)?;
+            r.set_view(env.world.model(), View::Fixed(env.world.idx.camera("front").ok_or_else(|| anyhow::anyhow!("scene {scenario} has no front camera"))?));
+            let img = r.render(&mut env.world.data)?;
+            let (cam, table_z) = super::planner::scene_camera(&spec, "front")?;
+            let p = dexdiff_planner::heuristic::plan(
+                &dexdiff_planner::heuristic::Rgb { width: size, height: size, data: &img.data },
+                &cam,
+                &spec.object.name,
+                &dexdiff_planner::heuristic::HeuristicConfig { table_z, ..Default::default() },
+            );
+            let t = p.plan.ok_or_else(|| anyhow::anyhow!("the heuristic planner has no plan: {}", p.sentence))?;
+            Ok((t, p.sentence))
+        }
+        "vlm" => anyhow::bail!("the vision-language planner is not built yet; use --planner heuristic or oracle"),
+        other => anyhow::bail!("unknown planner '{other}' (oracle, heuristic)"),
+    }
+}
+
+pub fn run(job: &DispatchJob) -> anyhow::Result<DispatchReport> {
+    let log = AuditLog::open(&job.audit)?;
+    let (plan, sentence) = propose_plan(&job.scenario, job.seed, &job.planner)?;
+    let request = PlanRequest {
+        scenario: job.scenario.clone(),
+        seed: job.seed,
+        plan,
+        sentence,
+        controller: if job.checkpoint.is_some() { SimPolicy::Policy } else { SimPolicy::Expert },
+        checkpoint: job.checkpoint.clone(),
+        target_return: None,
+    };
+    let mut flow = DispatchFlow::propose(&log, request, &format!("planner:{}", job.planner), &job.planner)?;
+    let preview = flow.preview(&log, &job.operator)?.clone();
+    let plan_hash = flow.request.hash();
+    let preview_hash = preview.hash();
+    eprintln!(
+        "preview of {} ({}): success={:?}, D {:.3}, {} actions; plan {} preview {}",
+        flow.request.plan,
+        flow.request.sentence,
+        preview.report.success,
+        preview.report.distance_error,
+        preview.report.steps,
+        &plan_hash[..12],
+        &preview_hash[..12]
+    );
+    let mut result = None;
+    if job.approve {
+        // The operator approves what was just shown: these exact hashes.
+        flow.approve(&log, &job.operator, &plan_hash, &preview_hash)?;
+        let mut robot = SimRobot::new(&job.scenario, job.seed)?;
+        let stop = AtomicBool::new(false);
+        let r = flow.dispatch(&log, &job.operator, &mut robot, &stop, &mut |_, _| {})?;
+        result = Some(r);
+    }
+    Ok(DispatchReport {
+        flow: flow.id.clone(),
+        stage: flow.stage,
+        plan: flow.request.plan.to_string(),
+        sentence: flow.request.sentence.clone(),
+        plan_hash,
+        preview_hash: Some(preview_hash),
+        preview_success: preview.report.success,
+        result,
+        audit: job.audit.clone(),
+    })
+}
