@@ -211,11 +211,14 @@ fn the_help_overlay_lists_every_shortcut_and_none_collide() {
             s.keys
         );
     }
-    // Ctrl+2 and Ctrl+3 switch panels.
+    // Ctrl+2 … Ctrl+4 switch panels.
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Num2);
     h.run_steps(3);
     assert_eq!(app(&h).state.panel, Panel::Annotate);
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Num3);
+    h.run_steps(3);
+    assert_eq!(app(&h).state.panel, Panel::Dispatch);
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Num4);
     h.run_steps(3);
     assert_eq!(app(&h).state.panel, Panel::Jobs);
 }
@@ -432,4 +435,42 @@ fn the_annotate_keymap_has_no_collisions() {
         assert!(!global.iter().any(|g| g.logical_key == k.key && g.modifiers.is_none()), "{:?} is a global key", k.key);
     }
     assert!(seen.len() >= 14);
+}
+
+#[test]
+fn an_operator_previews_approves_dispatches_and_stops_a_plan() {
+    let dir = std::env::temp_dir().join(format!("dexdiff-gui-dispatch-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut st = StudioState::default();
+    st.panel = Panel::Dispatch;
+    st.dispatch.operator = "olga".into();
+    st.dispatch.planner = "oracle".into();
+    st.dispatch.audit = dir.join("audit.sqlite").display().to_string();
+    let mut h = harness(st);
+    h.run_steps(2);
+    assert!(h.query_by_label_contains("does not replace the robot's hardware emergency stop").is_some());
+    h.get_by_label("Propose").click();
+    h.run_steps(3);
+    let stage = |h: &Harness<'_, App>| app(h).dispatch.queue[0].flow.lock().unwrap().stage;
+    assert_eq!(stage(&h), studio::dispatch::Stage::Proposed);
+    // Dispatch is not offered before an approval.
+    h.get_by_label("Preview in sim").click();
+    wait_for(&mut h, "the preview", 60, |a| a.dispatch.queue[0].busy.lock().unwrap().is_none() && a.dispatch.queue[0].flow.try_lock().is_ok_and(|f| f.stage == studio::dispatch::Stage::Previewed));
+    // Approval takes two deliberate steps.
+    h.get_by_label("Approve…").click();
+    h.run_steps(3);
+    assert_eq!(stage(&h), studio::dispatch::Stage::Previewed, "one click is not an approval");
+    h.get_by_label("Confirm approval").click();
+    h.run_steps(3);
+    assert_eq!(stage(&h), studio::dispatch::Stage::Approved);
+    h.get_by_label("Dispatch to SimRobot").click();
+    // STOP as soon as the robot has moved a few actions.
+    wait_for(&mut h, "motion", 60, |a| a.dispatch.queue[0].progress.load(std::sync::atomic::Ordering::SeqCst) >= 3);
+    h.get_by_label("STOP").click();
+    wait_for(&mut h, "the stop", 60, |a| a.dispatch.queue[0].busy.lock().unwrap().is_none());
+    assert_eq!(stage(&h), studio::dispatch::Stage::Stopped);
+    let log = studio::dispatch::AuditLog::open(&dir.join("audit.sqlite")).unwrap();
+    let ev: Vec<String> = log.entries(None).unwrap().into_iter().map(|e| e.event).collect();
+    assert_eq!(ev, ["proposed", "previewed", "approved", "start-check", "dispatched", "stopped"]);
+    assert!(log.entries(None).unwrap().iter().filter(|e| e.event != "proposed").all(|e| e.actor == "olga"));
 }

@@ -45,6 +45,15 @@ pub struct Preview {
     /// The gripper path of the preview (for replay in the viewport).
     pub tcp_path: Vec<[f64; 3]>,
     pub distance: Vec<f64>,
+    pub rewards: Vec<f64>,
+}
+
+impl Preview {
+    /// The realized return-to-go over the preview.
+    pub fn returns_to_go(&self) -> Vec<f64> {
+        let r: Vec<f32> = self.rewards.iter().map(|&x| x as f32).collect();
+        dexdiff_core::dataset::returns_to_go(&r).into_iter().map(|v| v as f64).collect()
+    }
 }
 
 impl Preview {
@@ -133,15 +142,16 @@ impl DispatchFlow {
         env.reset_with_plan(req.seed, req.plan.clone()).map_err(other)?;
         let start = StartState::of(&env.object_pose(), &env.tcp_pose());
         let policy = load_policy(req).map_err(other)?;
-        let (mut path, mut distance) = (vec![], vec![]);
+        let (mut path, mut distance, mut rewards) = (vec![], vec![], vec![]);
         let never = AtomicBool::new(false);
-        let mut on_step = |e: &Env, d: f64| {
+        let mut on_step = |e: &Env, d: f64, r: f64| {
             let tcp = e.tcp_pose().pos;
             path.push([tcp.x, tcp.y, tcp.z]);
             distance.push(d);
+            rewards.push(r);
         };
         let report = run_closed_loop(&mut env, req, policy, &never, &mut on_step).map_err(other)?;
-        let preview = Preview { plan_hash: req.hash(), start, report, tcp_path: path, distance };
+        let preview = Preview { plan_hash: req.hash(), start, report, tcp_path: path, distance, rewards };
         log.append(&self.id, actor, "previewed", &preview.plan_hash, serde_json::json!({"preview_hash": preview.hash(), "summary": preview.report})).map_err(other)?;
         self.preview = Some(preview);
         self.approval = None;

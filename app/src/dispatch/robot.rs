@@ -90,7 +90,8 @@ pub fn load_policy(req: &PlanRequest) -> anyhow::Result<Option<Arc<Policy>>> {
 }
 
 /// Runs `req` closed loop in `env` (already at its start state, the plan's goal set).
-pub fn run_closed_loop(env: &mut Env, req: &PlanRequest, policy: Option<Arc<Policy>>, stop: &AtomicBool, on_step: &mut dyn FnMut(&Env, f64)) -> anyhow::Result<ExecutionReport> {
+/// `on_step(env, distance, reward)` after each action.
+pub fn run_closed_loop(env: &mut Env, req: &PlanRequest, policy: Option<Arc<Policy>>, stop: &AtomicBool, on_step: &mut dyn FnMut(&Env, f64, f64)) -> anyhow::Result<ExecutionReport> {
     let mut actor = Actor::new(req.controller, env, &req.plan, req.seed, policy, req.target_return, false)?;
     let mut obs = env.observation();
     let (mut prev, mut ret) = (None, 0.0);
@@ -103,7 +104,7 @@ pub fn run_closed_loop(env: &mut Env, req: &PlanRequest, policy: Option<Arc<Poli
         ret += r.reward;
         prev = Some(r.reward);
         obs = r.obs;
-        on_step(env, r.distance_error);
+        on_step(env, r.distance_error, r.reward);
         if let Some(info) = r.episode {
             return Ok(ExecutionReport {
                 steps: info.steps,
@@ -133,7 +134,7 @@ impl RobotLink for SimRobot {
         self.env.reset_with_plan(self.seed, plan.plan.clone())?;
         self.env.set_object_pose(&object);
         self.moving = true;
-        let r = run_closed_loop(&mut self.env, plan, policy, stop, &mut |e: &Env, d| on_step(e.step_count, d));
+        let r = run_closed_loop(&mut self.env, plan, policy, stop, &mut |e: &Env, d, _| on_step(e.step_count, d));
         self.moving = false;
         r
     }

@@ -3,6 +3,7 @@
 //! worker, textures); panels draw from state and return [`Command`]s that run after the frame.
 
 pub mod annotate_panel;
+pub mod dispatch_panel;
 pub mod job_runner;
 pub mod jobs_panel;
 pub mod rollout;
@@ -21,15 +22,17 @@ use std::sync::Arc;
 pub enum Panel {
     Rollout,
     Annotate,
+    Dispatch,
     Jobs,
 }
 
 impl Panel {
-    pub const ALL: [Panel; 3] = [Panel::Rollout, Panel::Annotate, Panel::Jobs];
+    pub const ALL: [Panel; 4] = [Panel::Rollout, Panel::Annotate, Panel::Dispatch, Panel::Jobs];
     pub fn label(self) -> &'static str {
         match self {
             Panel::Rollout => "Rollout",
             Panel::Annotate => "Annotate",
+            Panel::Dispatch => "Dispatch",
             Panel::Jobs => "Jobs",
         }
     }
@@ -70,13 +73,14 @@ pub struct StudioState {
     pub rollout: rollout_panel::RolloutPanel,
     pub jobs: jobs_panel::JobsPanel,
     pub annotate: annotate_panel::AnnotateSettings,
+    pub dispatch: dispatch_panel::DispatchSettings,
     /// The size the MuJoCo viewport renders at.
     pub render_size: (usize, usize),
 }
 
 impl Default for StudioState {
     fn default() -> Self {
-        Self { panel: Panel::Rollout, dark: true, rollout: Default::default(), jobs: Default::default(), annotate: Default::default(), render_size: (640, 480) }
+        Self { panel: Panel::Rollout, dark: true, rollout: Default::default(), jobs: Default::default(), annotate: Default::default(), dispatch: Default::default(), render_size: (640, 480) }
     }
 }
 
@@ -95,7 +99,9 @@ pub fn shortcuts() -> Vec<Shortcut> {
         Shortcut { keys: "F1", action: "show or hide this help", shortcut: K::new(M::NONE, Key::F1), bare: false },
         Shortcut { keys: "Ctrl+1", action: "Rollout panel", shortcut: K::new(M::COMMAND, Key::Num1), bare: false },
         Shortcut { keys: "Ctrl+2", action: "Annotate panel", shortcut: K::new(M::COMMAND, Key::Num2), bare: false },
-        Shortcut { keys: "Ctrl+3", action: "Jobs panel", shortcut: K::new(M::COMMAND, Key::Num3), bare: false },
+        Shortcut { keys: "Ctrl+3", action: "Dispatch panel", shortcut: K::new(M::COMMAND, Key::Num3), bare: false },
+        Shortcut { keys: "Ctrl+4", action: "Jobs panel", shortcut: K::new(M::COMMAND, Key::Num4), bare: false },
+        Shortcut { keys: "Esc", action: "STOP the executing plan (any panel)", shortcut: K::new(M::NONE, Key::Escape), bare: false },
         Shortcut { keys: "Ctrl+T", action: "light / dark theme", shortcut: K::new(M::COMMAND, Key::T), bare: false },
         Shortcut { keys: "Ctrl+L", action: "load the rollout (scene, seed, controller)", shortcut: K::new(M::COMMAND, Key::L), bare: false },
         Shortcut { keys: "Space", action: "play / pause the rollout", shortcut: K::new(M::NONE, Key::Space), bare: true },
@@ -112,6 +118,7 @@ pub struct StudioApp {
     pub rollout: RolloutSession,
     pub help_open: bool,
     pub annotate: annotate_panel::AnnotatePanel,
+    pub dispatch: dispatch_panel::DispatchPanel,
     /// The import job whose end refreshes the Annotate panel.
     import_job: Option<usize>,
     ctx: egui::Context,
@@ -130,7 +137,7 @@ impl StudioApp {
         rollout.send(RolloutCommand::Speed(state.rollout.speed));
         rollout.send(RolloutCommand::View(state.rollout.view.clone()));
         ctx.set_theme(if state.dark { egui::Theme::Dark } else { egui::Theme::Light });
-        Self { state, runner: JobRunner::default(), rollout, help_open: false, annotate: Default::default(), import_job: None, ctx: ctx.clone(), last_frame_s: 0.0 }
+        Self { state, runner: JobRunner::default(), rollout, help_open: false, annotate: Default::default(), dispatch: Default::default(), import_job: None, ctx: ctx.clone(), last_frame_s: 0.0 }
     }
 
     /// Draws one frame into `ui` and then runs the commands the panels returned.
@@ -193,6 +200,7 @@ impl StudioApp {
         egui::CentralPanel::default().show(ui, |ui| match self.state.panel {
             Panel::Rollout => self.state.rollout.ui(ui, &snap, &mut cmds),
             Panel::Annotate => self.annotate.ui(ui, &mut self.state.annotate, &mut cmds),
+            Panel::Dispatch => self.dispatch.ui(ui, &mut self.state.dispatch),
             Panel::Jobs => self.state.jobs.ui(ui, &self.runner, &mut cmds),
         });
         if self.help_open {
@@ -244,7 +252,9 @@ impl StudioApp {
                     "F1" => cmds.push(Command::ToggleHelp),
                     "Ctrl+1" => cmds.push(Command::ShowPanel(Panel::Rollout)),
                     "Ctrl+2" => cmds.push(Command::ShowPanel(Panel::Annotate)),
-                    "Ctrl+3" => cmds.push(Command::ShowPanel(Panel::Jobs)),
+                    "Ctrl+3" => cmds.push(Command::ShowPanel(Panel::Dispatch)),
+                    "Ctrl+4" => cmds.push(Command::ShowPanel(Panel::Jobs)),
+                    "Esc" => self.dispatch.stop.store(true, std::sync::atomic::Ordering::SeqCst),
                     "Ctrl+T" => cmds.push(Command::ToggleTheme),
                     "Ctrl+L" => cmds.push(Command::Rollout(RolloutCommand::Load(self.state.rollout.current_request()))),
                     "Space" => {
