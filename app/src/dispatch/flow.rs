@@ -237,12 +237,13 @@ impl DispatchFlow {
         let r = robot.execute(&self.request, stop, on_step);
         match r {
             Ok(rep) => {
+                // A real arm cannot tell success (no object perception): its completed motion is done.
                 self.stage = if rep.stopped {
                     Stage::Stopped
-                } else if rep.success == Some(true) {
-                    Stage::Done
-                } else {
+                } else if rep.success == Some(false) {
                     Stage::Failed
+                } else {
+                    Stage::Done
                 };
                 let event = match self.stage {
                     Stage::Stopped => "stopped",

@@ -8,6 +8,7 @@
 pub mod audit;
 pub mod flow;
 pub mod robot;
+pub mod ur;
 
 pub use audit::{AuditEntry, AuditLog};
 pub use flow::{DispatchFlow, FlowError, PlanRequest, Preview, Stage};

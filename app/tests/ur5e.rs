@@ -1,0 +1,232 @@
+//! The UR5e link against a loopback test server that speaks RTDE (the handshake, the output
+//! and input recipes, data packages) and the Dashboard protocol, as a UR controller does:
+//! connect, read state, stream a motion, stop, lose the connection mid-motion.
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::TcpListener;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use studio::dispatch::ur::{self, kind, Ur5eLink};
+use studio::dispatch::{AuditLog, DispatchFlow, PlanRequest, RobotLink, Stage};
+
+#[derive(Default)]
+struct Seen {
+    /// Every input data package: (speed, moving).
+    inputs: Vec<([f64; 6], bool)>,
+    dashboard: Vec<String>,
+    handshake: Vec<u8>,
+}
+
+struct FakeUr {
+    rtde_port: u16,
+    dash_port: u16,
+    seen: Arc<Mutex<Seen>>,
+}
+
+/// A fake controller: the arm integrates the commanded tool speed over the 0.5 s control
+/// period; after `drop_after` input packages the RTDE connection closes.
+fn fake_ur(start: [f64; 6], remote: bool, drop_after: Option<usize>) -> FakeUr {
+    let rtde = TcpListener::bind("127.0.0.1:0").unwrap();
+    let dash = TcpListener::bind("127.0.0.1:0").unwrap();
+    let (rtde_port, dash_port) = (rtde.local_addr().unwrap().port(), dash.local_addr().unwrap().port());
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let s = seen.clone();
+    std::thread::spawn(move || {
+        let Ok((mut c, _)) = rtde.accept() else { return };
+        let mut pose = start;
+        let state = |pose: &[f64; 6]| {
+            let mut p = vec![1u8];
+            p.extend(12.5f64.to_be_bytes());
+            for v in pose {
+                p.extend(v.to_be_bytes());
+            }
+            p.extend(ur::ROBOT_MODE_RUNNING.to_be_bytes());
+            p.extend(ur::SAFETY_MODE_NORMAL.to_be_bytes());
+            p.extend(1u32.to_be_bytes());
+            p
+        };
+        loop {
+            let Ok((t, p)) = ur::read_packet(&mut c) else { return };
+            match t {
+                kind::REQUEST_PROTOCOL_VERSION => {
+                    s.lock().unwrap().handshake.push(t);
+                    assert_eq!(p, 2u16.to_be_bytes());
+                    ur::write_packet(&mut c, t, &[1]).unwrap();
+                }
+                kind::SETUP_OUTPUTS => {
+                    s.lock().unwrap().handshake.push(t);
+                    assert_eq!(f64::from_be_bytes(p[..8].try_into().unwrap()), 125.0);
+                    assert_eq!(&p[8..], ur::OUTPUTS.as_bytes());
+                    let mut r = vec![1u8];
+                    r.extend(ur::OUTPUT_TYPES.as_bytes());
+                    ur::write_packet(&mut c, t, &r).unwrap();
+                }
+                kind::SETUP_INPUTS => {
+                    s.lock().unwrap().handshake.push(t);
+                    let mut r = vec![2u8];
+                    r.extend(ur::INPUT_TYPES.as_bytes());
+                    ur::write_packet(&mut c, t, &r).unwrap();
+                }
+                kind::START => {
+                    s.lock().unwrap().handshake.push(t);
+                    ur::write_packet(&mut c, kind::TEXT_MESSAGE, b"synchronization started").unwrap();
+                    ur::write_packet(&mut c, t, &[1]).unwrap();
+                    ur::write_packet(&mut c, kind::DATA_PACKAGE, &state(&pose)).unwrap();
+                }
+                kind::DATA_PACKAGE => {
+                    assert_eq!(p[0], 2, "the input recipe id");
+                    let v: [f64; 6] = std::array::from_fn(|i| f64::from_be_bytes(p[1 + 8 * i..9 + 8 * i].try_into().unwrap()));
+                    let moving = i32::from_be_bytes(p[49..53].try_into().unwrap()) == 1;
+                    let n = {
+                        let mut g = s.lock().unwrap();
+                        g.inputs.push((v, moving));
+                        g.inputs.len()
+                    };
+                    if drop_after == Some(n) {
+                        return;
+                    }
+                    if moving {
+                        for i in 0..3 {
+                            pose[i] += v[i] * 0.5;
+                        }
+                    }
+                    ur::write_packet(&mut c, kind::DATA_PACKAGE, &state(&pose)).unwrap();
+                }
+                _ => {}
+            }
+        }
+    });
+    let s = seen.clone();
+    std::thread::spawn(move || {
+        let Ok((c, _)) = dash.accept() else { return };
+        let mut w = c.try_clone().unwrap();
+        writeln!(w, "Connected: Universal Robots Dashboard Server").unwrap();
+        for line in BufReader::new(c).lines() {
+            let Ok(line) = line else { return };
+            s.lock().unwrap().dashboard.push(line.clone());
+            let answer = match line.as_str() {
+                "is in remote control" => remote.to_string(),
+                "robotmode" => "Robotmode: RUNNING".into(),
+                "safetystatus" => "Safetystatus: NORMAL".into(),
+                "stop" => "Stopped".into(),
+                other => format!("could not understand: '{other}'"),
+            };
+            if writeln!(w, "{answer}").is_err() {
+                return;
+            }
+        }
+    });
+    FakeUr { rtde_port, dash_port, seen }
+}
+
+fn request() -> PlanRequest {
+    let plan = dexdiff_core::PlanTuple::new(dexdiff_core::Direction::Right, "book", dexdiff_core::Structure::Edge);
+    PlanRequest { scenario: "basic".into(), seed: 1, sentence: dexdiff_planner::canonical_sentence(&plan), plan, controller: studio::jobs::sim::SimPolicy::Expert, checkpoint: None, target_return: None }
+}
+
+/// An approved flow and the arm's start pose matching its preview.
+fn approved(log: &AuditLog) -> (DispatchFlow, [f64; 6]) {
+    let mut f = DispatchFlow::propose(log, request(), "planner", "oracle").unwrap();
+    let p = f.preview(log, "olga").unwrap().clone();
+    f.approve(log, "olga", &f.request.hash(), &p.hash()).unwrap();
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(p.start.tcp_quat[0], p.start.tcp_quat[1], p.start.tcp_quat[2], p.start.tcp_quat[3]));
+    let r = q.scaled_axis();
+    (f, [p.start.tcp_pos[0], p.start.tcp_pos[1], p.start.tcp_pos[2], r.x, r.y, r.z])
+}
+
+fn connect(fake: &FakeUr) -> anyhow::Result<Ur5eLink> {
+    Ur5eLink::connect("127.0.0.1", fake.rtde_port, fake.dash_port, Duration::from_secs(5))
+}
+
+#[test]
+fn it_connects_reads_the_state_and_refuses_without_remote_control() {
+    let start = [0.4, -0.1, 0.3, 0.0, 3.14, 0.0];
+    let fake = fake_ur(start, true, None);
+    let mut link = connect(&fake).unwrap();
+    assert_eq!(fake.seen.lock().unwrap().handshake, [b'V', b'O', b'I', b'S'], "protocol version, outputs, inputs, start");
+    let s = link.state().unwrap();
+    assert_eq!(s.tcp_pose, start);
+    assert_eq!((s.robot_mode, s.safety_mode), (ur::ROBOT_MODE_RUNNING, ur::SAFETY_MODE_NORMAL));
+    assert_eq!(fake.seen.lock().unwrap().dashboard, ["is in remote control", "robotmode", "safetystatus"]);
+    let local = fake_ur(start, false, None);
+    let e = connect(&local).err().unwrap().to_string();
+    assert!(e.contains("not in remote control"), "{e}");
+    assert!(local.seen.lock().unwrap().handshake.is_empty(), "no RTDE session without remote control");
+}
+
+#[test]
+fn an_approved_plan_streams_within_the_limits_and_ends_stopped() {
+    let log = AuditLog::memory().unwrap();
+    let (mut flow, start) = approved(&log);
+    let fake = fake_ur(start, true, None);
+    let mut link = connect(&fake).unwrap();
+    let r = flow.dispatch(&log, "olga", &mut link, &AtomicBool::new(false), &mut |_, _| {}).unwrap();
+    assert_eq!(flow.stage, Stage::Done, "{r:?}");
+    let seen = fake.seen.lock().unwrap();
+    let moving: Vec<_> = seen.inputs.iter().filter(|x| x.1).collect();
+    assert!(moving.len() >= 30, "the motion was streamed: {} packages", moving.len());
+    for (v, _) in &moving {
+        let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        assert!(speed <= link.limits.max_speed + 1e-9, "{speed} m/s");
+    }
+    assert!(moving.iter().any(|(v, _)| v[1] > 0.01), "the push to the right moves the tool along +y");
+    assert_eq!(seen.inputs.last().unwrap(), &([0.0; 6], false), "the last command stops the arm");
+    assert_eq!(seen.dashboard.last().unwrap(), "stop");
+    assert!(link.is_stopped());
+}
+
+#[test]
+fn a_stop_mid_motion_stops_the_arm_and_the_log_is_complete() {
+    let log = AuditLog::memory().unwrap();
+    let (mut flow, start) = approved(&log);
+    let fake = fake_ur(start, true, None);
+    let mut link = connect(&fake).unwrap();
+    let stop = AtomicBool::new(false);
+    let r = flow
+        .dispatch(&log, "olga", &mut link, &stop, &mut |step, _| {
+            if step == 6 {
+                stop.store(true, Ordering::SeqCst);
+            }
+        })
+        .unwrap();
+    assert!(r.stopped && r.steps == 6, "{r:?}");
+    assert_eq!(flow.stage, Stage::Stopped);
+    let seen = fake.seen.lock().unwrap();
+    assert_eq!(seen.inputs.len(), 7, "6 motion commands and the stop");
+    assert_eq!(seen.inputs.last().unwrap(), &([0.0; 6], false));
+    assert_eq!(seen.dashboard.last().unwrap(), "stop");
+    let ev: Vec<String> = log.entries(Some(&flow.id)).unwrap().into_iter().map(|e| e.event).collect();
+    assert_eq!(ev, ["proposed", "previewed", "approved", "start-check", "dispatched", "stopped"]);
+}
+
+#[test]
+fn a_lost_connection_mid_motion_stops_the_link_and_nothing_more_is_sent() {
+    let log = AuditLog::memory().unwrap();
+    let (mut flow, start) = approved(&log);
+    let fake = fake_ur(start, true, Some(4));
+    let mut link = connect(&fake).unwrap();
+    let e = flow.dispatch(&log, "olga", &mut link, &AtomicBool::new(false), &mut |_, _| {}).unwrap_err();
+    assert!(e.to_string().contains("connection to the UR5e lost"), "{e}");
+    assert_eq!(flow.stage, Stage::Failed);
+    std::thread::sleep(Duration::from_millis(100));
+    assert_eq!(fake.seen.lock().unwrap().inputs.len(), 4, "nothing is sent after the connection dropped");
+    assert_eq!(link.sent, 4);
+    assert!(link.is_stopped());
+    let last = log.entries(Some(&flow.id)).unwrap().pop().unwrap();
+    assert_eq!(last.event, "failed");
+    assert!(last.detail["error"].as_str().unwrap().contains("lost"));
+}
+
+#[test]
+fn a_drifted_arm_is_refused_before_any_motion() {
+    let log = AuditLog::memory().unwrap();
+    let (mut flow, mut start) = approved(&log);
+    start[0] += 0.05;
+    let fake = fake_ur(start, true, None);
+    let mut link = connect(&fake).unwrap();
+    let e = flow.dispatch(&log, "olga", &mut link, &AtomicBool::new(false), &mut |_, _| {}).unwrap_err();
+    assert!(e.to_string().contains("drifted"), "{e}");
+    assert!(fake.seen.lock().unwrap().inputs.is_empty(), "no motion command was sent");
+    let _ = link.name();
+}
