@@ -236,6 +236,9 @@ enum Job {
         approve: bool,
         #[arg(long, default_value = "out/audit.sqlite")]
         audit: PathBuf,
+        /// Dispatch to the UR5e at this host (RTDE 30004, Dashboard 29999) instead of the simulated robot.
+        #[arg(long)]
+        ur5e: Option<String>,
     },
     /// The dispatch audit log.
     Audit {
@@ -445,8 +448,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Job::EvalPlanner { corpus, planner, limit, out } => {
             run_spec(JobSpec::EvalPlanner(jobs::planner::EvalPlannerJob { corpus, planner, limit, out }), cli.json, progress.as_ref())?;
         }
-        Job::Dispatch { scenario, seed, planner, checkpoint, operator, approve, audit } => {
-            let job = jobs::dispatch::DispatchJob { scenario, seed, planner, checkpoint, operator, approve, audit: audit.clone() };
+        Job::Dispatch { scenario, seed, planner, checkpoint, operator, approve, audit, ur5e } => {
+            let job = jobs::dispatch::DispatchJob { scenario, seed, planner, checkpoint, operator, approve, audit: audit.clone(), ur5e };
             let r = jobs::dispatch::run(&job)?;
             let log = studio::dispatch::AuditLog::open(&audit)?;
             let trail = log.entries(Some(&r.flow))?;

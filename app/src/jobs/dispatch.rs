@@ -19,6 +19,9 @@ pub struct DispatchJob {
     pub operator: String,
     pub approve: bool,
     pub audit: PathBuf,
+    /// A UR5e's host name or address (default: the simulated robot).
+    #[serde(default)]
+    pub ur5e: Option<String>,
 }
 
 #[derive(Debug, Serialize)]
@@ -95,9 +98,12 @@ pub fn run(job: &DispatchJob) -> anyhow::Result<DispatchReport> {
     if job.approve {
         // The operator approves what was just shown: these exact hashes.
         flow.approve(&log, &job.operator, &plan_hash, &preview_hash)?;
-        let mut robot = SimRobot::new(&job.scenario, job.seed)?;
         let stop = AtomicBool::new(false);
-        let r = flow.dispatch(&log, &job.operator, &mut robot, &stop, &mut |_, _| {})?;
+        let mut robot: Box<dyn crate::dispatch::RobotLink> = match &job.ur5e {
+            Some(host) => Box::new(crate::dispatch::ur::Ur5eLink::connect(host, crate::dispatch::ur::RTDE_PORT, crate::dispatch::ur::DASHBOARD_PORT, std::time::Duration::from_secs(5))?),
+            None => Box::new(SimRobot::new(&job.scenario, job.seed)?),
+        };
+        let r = flow.dispatch(&log, &job.operator, robot.as_mut(), &stop, &mut |_, _| {})?;
         result = Some(r);
     }
     Ok(DispatchReport {
