@@ -474,3 +474,30 @@ fn an_operator_previews_approves_dispatches_and_stops_a_plan() {
     assert_eq!(ev, ["proposed", "previewed", "approved", "start-check", "dispatched", "stopped"]);
     assert!(log.entries(None).unwrap().iter().filter(|e| e.event != "proposed").all(|e| e.actor == "olga"));
 }
+
+#[test]
+fn the_jobs_form_builds_every_job_the_command_line_runs() {
+    use studio::gui::jobs_panel::{JobForm, JobKind};
+    let mut f = JobForm::default();
+    for (k, name) in [
+        (JobKind::Sim, "sim"),
+        (JobKind::Expert, "expert"),
+        (JobKind::Collect, "collect"),
+        (JobKind::Train, "train"),
+        (JobKind::Eval, "eval"),
+        (JobKind::CorpusRender, "corpus render"),
+        (JobKind::CorpusExport, "corpus export"),
+        (JobKind::EvalPlanner, "eval-planner"),
+    ] {
+        f.kind = k;
+        let spec = f.spec().unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(spec.name(), name);
+        // The same config the CLI would write: it round-trips through JSON.
+        let back: studio::jobs::JobSpec = serde_json::from_str(&serde_json::to_string(&spec).unwrap()).unwrap();
+        assert_eq!(back.name(), name);
+    }
+    // A missing required field is said, not guessed.
+    f.kind = JobKind::Train;
+    f.data.clear();
+    assert_eq!(f.spec().unwrap_err(), "the dataset folder is required");
+}

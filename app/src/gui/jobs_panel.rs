@@ -16,10 +16,13 @@ pub enum JobKind {
     Collect,
     Train,
     Eval,
+    CorpusRender,
+    CorpusExport,
+    EvalPlanner,
 }
 
 impl JobKind {
-    pub const ALL: [JobKind; 5] = [JobKind::Sim, JobKind::Expert, JobKind::Collect, JobKind::Train, JobKind::Eval];
+    pub const ALL: [JobKind; 8] = [JobKind::Sim, JobKind::Expert, JobKind::Collect, JobKind::Train, JobKind::Eval, JobKind::CorpusRender, JobKind::CorpusExport, JobKind::EvalPlanner];
     pub fn label(self) -> &'static str {
         match self {
             JobKind::Sim => "sim",
@@ -27,6 +30,9 @@ impl JobKind {
             JobKind::Collect => "collect",
             JobKind::Train => "train",
             JobKind::Eval => "eval",
+            JobKind::CorpusRender => "corpus render",
+            JobKind::CorpusExport => "corpus export",
+            JobKind::EvalPlanner => "eval-planner",
         }
     }
 }
@@ -53,6 +59,8 @@ pub struct JobForm {
     pub plan: String,
     pub eval_out: String,
     pub rrd: String,
+    pub corpus: String,
+    pub export_format: dexdiff_annotate::export::ExportFormat,
 }
 
 impl Default for JobForm {
@@ -76,6 +84,8 @@ impl Default for JobForm {
             plan: String::new(),
             eval_out: String::new(),
             rrd: String::new(),
+            corpus: "corpus/sim".into(),
+            export_format: dexdiff_annotate::export::ExportFormat::Jsonl,
         }
     }
 }
@@ -145,6 +155,28 @@ impl JobForm {
                 sampler: None,
                 out: opt(&self.eval_out).map(PathBuf::from),
             }),
+            JobKind::CorpusRender => JobSpec::CorpusRender(crate::jobs::corpus::RenderJob {
+                out: need(&self.corpus, "the corpus folder")?,
+                n: self.episodes,
+                scenarios: dexdiff_sim::scenarios::names().into_iter().map(String::from).collect(),
+                size: 224,
+                camera: "front".into(),
+                seed: self.seed,
+                threads: self.threads,
+            }),
+            JobKind::CorpusExport => JobSpec::CorpusExport(crate::jobs::corpus::ExportJob {
+                corpus: need(&self.corpus, "the corpus folder")?,
+                format: self.export_format,
+                out: need(&self.out, "the export folder")?,
+                seed: self.seed,
+                include_submitted: self.resume,
+            }),
+            JobKind::EvalPlanner => JobSpec::EvalPlanner(crate::jobs::planner::EvalPlannerJob {
+                corpus: need(&self.corpus, "the corpus folder")?,
+                planner: "heuristic".into(),
+                limit: 0,
+                out: opt(&self.eval_out).map(PathBuf::from),
+            }),
         })
     }
 
@@ -157,7 +189,43 @@ impl JobForm {
                 }
             });
             ui.end_row();
-            if self.kind != JobKind::Train {
+            if matches!(self.kind, JobKind::CorpusRender | JobKind::CorpusExport | JobKind::EvalPlanner) {
+                let label = ui.label("Corpus").id;
+                ui.text_edit_singleline(&mut self.corpus).labelled_by(label);
+                ui.end_row();
+                match self.kind {
+                    JobKind::CorpusRender => {
+                        let label = ui.label("Images").id;
+                        ui.add(egui::DragValue::new(&mut self.episodes).range(1..=100_000)).labelled_by(label);
+                        ui.end_row();
+                    }
+                    JobKind::CorpusExport => {
+                        let label = ui.label("Format").id;
+                        egui::ComboBox::from_id_salt("job-export-format")
+                            .selected_text(format!("{:?}", self.export_format))
+                            .show_ui(ui, |ui| {
+                                use dexdiff_annotate::export::ExportFormat as F;
+                                for f in [F::Jsonl, F::Llava, F::Imagefolder] {
+                                    ui.selectable_value(&mut self.export_format, f, format!("{f:?}"));
+                                }
+                            })
+                            .response
+                            .labelled_by(label);
+                        ui.end_row();
+                        let label = ui.label("Export folder").id;
+                        ui.text_edit_singleline(&mut self.out).labelled_by(label);
+                        ui.end_row();
+                        ui.label("Submitted too");
+                        ui.checkbox(&mut self.resume, "export submitted labels not yet reviewed");
+                        ui.end_row();
+                    }
+                    _ => {
+                        let label = ui.label("Report JSON").id;
+                        ui.add(egui::TextEdit::singleline(&mut self.eval_out).hint_text("optional")).labelled_by(label);
+                        ui.end_row();
+                    }
+                }
+            } else if self.kind != JobKind::Train {
                 let label = ui.label("Scene").id;
                 egui::ComboBox::from_id_salt("job-scene")
                     .selected_text(&self.scenario)
@@ -206,7 +274,12 @@ impl JobForm {
                     ui.add(egui::DragValue::new(&mut self.threads).range(1..=64)).labelled_by(label);
                     ui.end_row();
                 }
-                JobKind::Train => {}
+                JobKind::Train | JobKind::CorpusExport | JobKind::EvalPlanner => {}
+                JobKind::CorpusRender => {
+                    let label = ui.label("Threads").id;
+                    ui.add(egui::DragValue::new(&mut self.threads).range(1..=64)).labelled_by(label);
+                    ui.end_row();
+                }
             }
             match self.kind {
                 JobKind::Collect => {
