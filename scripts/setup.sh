@@ -9,7 +9,7 @@ mkdir -p "$deps"
 
 # Mesa EGL for MuJoCo's offscreen renderer; Vulkan (lavapipe) for the studio's wgpu renderer;
 # Xvfb for the window under a virtual display.
-apt_pkgs=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libglx-mesa0 libgles2 mesa-vulkan-drivers libvulkan1 libxkbcommon-x11-0 xvfb xauth)
+apt_pkgs=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libglx-mesa0 libgles2 mesa-vulkan-drivers libvulkan1 libxkbcommon-x11-0 libx11-xcb1 libxcursor1 libxi6 libxrandr2 xvfb xauth)
 missing=()
 for p in "${apt_pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
