@@ -456,6 +456,17 @@ fn an_operator_previews_approves_dispatches_and_stops_a_plan() {
     // Dispatch is not offered before an approval.
     h.get_by_label("Preview in sim").click();
     wait_for(&mut h, "the preview", 60, |a| a.dispatch.queue[0].busy.lock().unwrap().is_none() && a.dispatch.queue[0].flow.try_lock().is_ok_and(|f| f.stage == studio::dispatch::Stage::Previewed));
+    // The preview replays in the Rollout viewport: the same episode, re-run deterministically.
+    let preview = app(&h).dispatch.queue[0].flow.lock().unwrap().preview.clone().unwrap();
+    h.get_by_label("Replay preview in the viewport").click();
+    h.run_steps(3);
+    assert_eq!(app(&h).state.panel, Panel::Rollout);
+    h.state_mut().as_mut().unwrap().apply(Command::Rollout(RolloutCommand::Speed(500.0)));
+    wait_for(&mut h, "the replay", 120, |a| a.rollout.snapshot().episode.is_some());
+    let replay = app(&h).rollout.snapshot();
+    assert_eq!(replay.distance, preview.distance, "the replay is the previewed episode");
+    h.state_mut().as_mut().unwrap().apply(Command::ShowPanel(Panel::Dispatch));
+    h.run_steps(3);
     // Approval takes two deliberate steps.
     h.get_by_label("Approve…").click();
     h.run_steps(3);

@@ -180,7 +180,7 @@ impl DispatchPanel {
         self.queue.iter().any(|q| q.busy.lock().unwrap().as_deref() == Some("dispatching"))
     }
 
-    pub fn ui(&mut self, ui: &mut egui::Ui, settings: &mut DispatchSettings) {
+    pub fn ui(&mut self, ui: &mut egui::Ui, settings: &mut DispatchSettings, cmds: &mut Vec<super::Command>) {
         // STOP first, always visible.
         ui.horizontal(|ui| {
             let stop = egui::Button::new(egui::RichText::new("STOP").color(Color32::WHITE).strong().size(18.0)).fill(Color32::from_rgb(200, 30, 30));
@@ -249,7 +249,7 @@ impl DispatchPanel {
                 }
             });
             ui.separator();
-            ui.vertical(|ui| self.detail(ui, settings));
+            ui.vertical(|ui| self.detail(ui, settings, cmds));
         });
         ui.separator();
         ui.collapsing(format!("Audit log ({} entries)", self.audit_view.len()), |ui| {
@@ -284,7 +284,7 @@ impl DispatchPanel {
         });
     }
 
-    fn detail(&mut self, ui: &mut egui::Ui, settings: &DispatchSettings) {
+    fn detail(&mut self, ui: &mut egui::Ui, settings: &DispatchSettings, cmds: &mut Vec<super::Command>) {
         let Some(item) = self.queue.get_mut(self.selected) else {
             ui.label("Propose a plan: the planner reads the scene's start image, or type one.");
             return;
@@ -325,6 +325,19 @@ impl DispatchPanel {
                 pl.line(Line::new("return-to-go", pts(&p.returns_to_go())));
                 pl.line(Line::new("distance D", pts(&p.distance)));
             });
+            // The preview is deterministic (scene, seed, plan, controller and its sampling
+            // seed), so replaying it in the Rollout viewport re-runs the very same episode.
+            if ui.button("Replay preview in the viewport").clicked() {
+                let r = &f.request;
+                cmds.push(super::Command::ReplayInRollout(super::rollout::RolloutRequest {
+                    scenario: r.scenario.clone(),
+                    seed: r.seed,
+                    controller: if r.controller == SimPolicy::Policy { super::rollout::ControllerChoice::Policy } else { super::rollout::ControllerChoice::Expert },
+                    checkpoint: r.checkpoint.clone(),
+                    target_return: r.target_return,
+                    plan: Some(r.plan.to_string()),
+                }));
+            }
         }
         if let Some(r) = &f.result {
             ui.label(format!("robot: {:?} · {} actions · D {:.3} · {}", f.stage, r.steps, r.distance_error, r.responses.join("; ")));

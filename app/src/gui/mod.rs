@@ -62,6 +62,8 @@ pub enum Command {
     ToggleTheme,
     /// Open (or create) the corpus named in the Annotate panel.
     OpenCorpus,
+    /// Show this rollout in the Rollout panel and play it (a dispatch preview's replay).
+    ReplayInRollout(rollout::RolloutRequest),
 }
 
 /// Everything that survives a restart (eframe persistence).
@@ -200,7 +202,7 @@ impl StudioApp {
         egui::CentralPanel::default().show(ui, |ui| match self.state.panel {
             Panel::Rollout => self.state.rollout.ui(ui, &snap, &mut cmds),
             Panel::Annotate => self.annotate.ui(ui, &mut self.state.annotate, &mut cmds),
-            Panel::Dispatch => self.dispatch.ui(ui, &mut self.state.dispatch),
+            Panel::Dispatch => self.dispatch.ui(ui, &mut self.state.dispatch, &mut cmds),
             Panel::Jobs => self.state.jobs.ui(ui, &self.runner, &mut cmds),
         });
         if self.help_open {
@@ -289,6 +291,13 @@ impl StudioApp {
             }
             Command::ToggleHelp => self.help_open = !self.help_open,
             Command::OpenCorpus => self.annotate.open(&self.state.annotate, &self.ctx),
+            Command::ReplayInRollout(req) => {
+                self.state.rollout.request = req.clone();
+                self.state.rollout.use_target = req.target_return.is_some();
+                self.rollout.send(RolloutCommand::Load(req));
+                self.rollout.send(RolloutCommand::Play);
+                self.state.panel = Panel::Rollout;
+            }
             Command::ToggleTheme => {
                 self.state.dark = !self.state.dark;
                 self.ctx.set_theme(if self.state.dark { egui::Theme::Dark } else { egui::Theme::Light });
