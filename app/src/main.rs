@@ -40,7 +40,7 @@ struct WindowArgs {
     /// Play the loaded rollout at once.
     #[arg(long)]
     play: bool,
-    /// Start on this panel: rollout, annotate, dispatch or jobs.
+    /// Start on this panel: rollout, annotate, dispatch, jobs or plans.
     #[arg(long)]
     panel: Option<String>,
     /// Save a PNG screenshot of the window once it has settled, then quit (GUI checks).
@@ -531,7 +531,8 @@ fn open_window(w: WindowArgs) -> anyhow::Result<()> {
         Some("jobs") => Some(gui::Panel::Jobs),
         Some("annotate") => Some(gui::Panel::Annotate),
         Some("dispatch") => Some(gui::Panel::Dispatch),
-        Some(other) => anyhow::bail!("--panel takes rollout, annotate, dispatch or jobs, not '{other}'"),
+        Some("plans") => Some(gui::Panel::Plans),
+        Some(other) => anyhow::bail!("--panel takes rollout, annotate, dispatch, jobs or plans, not '{other}'"),
     };
     let scenario = w.scenario.or_else(|| w.bench_frames.filter(|_| panel != Some(gui::Panel::Annotate)).map(|_| "basic".to_string()));
     let glow = match w.renderer.as_str() {

@@ -512,3 +512,53 @@ fn the_jobs_form_builds_every_job_the_command_line_runs() {
     f.data.clear();
     assert_eq!(f.spec().unwrap_err(), "the dataset folder is required");
 }
+
+#[test]
+fn the_plans_panel_runs_both_planners_and_opens_a_disagreement() {
+    let dir = std::env::temp_dir().join(format!("dexdiff-plans-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let job = studio::jobs::corpus::RenderJob { out: dir.clone(), n: 16, scenarios: vec!["basic".into()], size: 224, camera: "front".into(), seed: 0, threads: 2 };
+    studio::jobs::corpus::render(&job, &studio::jobs::Silent).unwrap();
+    let mut st = StudioState::default();
+    st.panel = Panel::Plans;
+    st.plans.corpus = dir.display().to_string();
+    let mut h = harness(st);
+    h.run_steps(2);
+    h.get_by_label("Open").click();
+    h.run_steps(3);
+    assert!(app(&h).plans.image.is_some(), "{:?}", app(&h).plans.message);
+    assert!(h.query_by_label_contains("label: right<book, edge>").is_some());
+    h.get_by_label("Run planners").click();
+    wait_for(&mut h, "the planners", 30, |a| a.plans.answers.lock().unwrap().len() == 2);
+    // Both planners answer: the heuristic with a sentence and its parsed tuple, the VLM with why it cannot.
+    let answers = app(&h).plans.answers.lock().unwrap().clone();
+    let heur = answers.iter().find(|a| a.planner == "heuristic").unwrap();
+    assert!(heur.sentence.starts_with("Push the book"), "{}", heur.sentence);
+    let t = heur.tuple.clone().unwrap().unwrap();
+    assert!(h.query_by_label(&t.to_string()).is_some(), "the tuple is shown");
+    assert!(h.query_by_label_contains("not built yet").is_some(), "the VLM's absence is said, not hidden");
+    // Clicking the tuple shows its goal pose and the return-to-go it implies.
+    h.get_by_label(&t.to_string()).click();
+    h.run_steps(3);
+    assert!(app(&h).plans.preview_rtg.as_ref().is_some_and(|r| !r.is_empty()));
+    // The batch over the corpus, run as a job; the disagreements open one by one.
+    h.get_by_label("Run the heuristic planner over the corpus").click();
+    wait_for(&mut h, "the batch", 60, |a| a.plans.batch.is_some());
+    let report = app(&h).plans.batch.clone().unwrap();
+    assert_eq!(report.images, 16);
+    let disagreements: Vec<_> = report.records.iter().filter(|r| r.reference != r.predicted).collect();
+    // In basic the heuristic often prefers the nearer wall to the designed edge plan.
+    assert!(!disagreements.is_empty(), "these seeds have disagreements");
+    {
+        let first = disagreements[0];
+        h.get_all_by_label("open").next().unwrap().click();
+        h.run_steps(3);
+        let shown = app(&h).plans.image.as_ref().unwrap().corpus_id;
+        assert!(disagreements.iter().any(|d| Some(d.image_id) == shown), "an opened disagreement is shown");
+        h.get_all_by_label("to Annotate").next().unwrap().click();
+        h.run_steps(3);
+        assert_eq!(app(&h).state.panel, Panel::Annotate);
+        let s = app(&h).annotate.session.as_ref().unwrap();
+        assert!(disagreements.iter().any(|d| d.image_id == s.current().unwrap().id), "sent to the Annotate panel: {}", first.image_id);
+    }
+}

@@ -6,6 +6,7 @@ pub mod annotate_panel;
 pub mod dispatch_panel;
 pub mod job_runner;
 pub mod jobs_panel;
+pub mod plans_panel;
 pub mod rollout;
 pub mod rollout_panel;
 
@@ -24,16 +25,18 @@ pub enum Panel {
     Annotate,
     Dispatch,
     Jobs,
+    Plans,
 }
 
 impl Panel {
-    pub const ALL: [Panel; 4] = [Panel::Rollout, Panel::Annotate, Panel::Dispatch, Panel::Jobs];
+    pub const ALL: [Panel; 5] = [Panel::Rollout, Panel::Annotate, Panel::Dispatch, Panel::Jobs, Panel::Plans];
     pub fn label(self) -> &'static str {
         match self {
             Panel::Rollout => "Rollout",
             Panel::Annotate => "Annotate",
             Panel::Dispatch => "Dispatch",
             Panel::Jobs => "Jobs",
+            Panel::Plans => "Plans",
         }
     }
 }
@@ -64,6 +67,10 @@ pub enum Command {
     OpenCorpus,
     /// Show this rollout in the Rollout panel and play it (a dispatch preview's replay).
     ReplayInRollout(rollout::RolloutRequest),
+    /// Run the heuristic planner over the Plans panel's corpus (the eval-planner job).
+    StartPlannerBatch,
+    /// Open this corpus image in the Annotate panel for review.
+    ReviewInAnnotate(PathBuf, i64),
 }
 
 /// Everything that survives a restart (eframe persistence).
@@ -76,13 +83,14 @@ pub struct StudioState {
     pub jobs: jobs_panel::JobsPanel,
     pub annotate: annotate_panel::AnnotateSettings,
     pub dispatch: dispatch_panel::DispatchSettings,
+    pub plans: plans_panel::PlansSettings,
     /// The size the MuJoCo viewport renders at.
     pub render_size: (usize, usize),
 }
 
 impl Default for StudioState {
     fn default() -> Self {
-        Self { panel: Panel::Rollout, dark: true, rollout: Default::default(), jobs: Default::default(), annotate: Default::default(), dispatch: Default::default(), render_size: (640, 480) }
+        Self { panel: Panel::Rollout, dark: true, rollout: Default::default(), jobs: Default::default(), annotate: Default::default(), dispatch: Default::default(), plans: Default::default(), render_size: (640, 480) }
     }
 }
 
@@ -103,6 +111,7 @@ pub fn shortcuts() -> Vec<Shortcut> {
         Shortcut { keys: "Ctrl+2", action: "Annotate panel", shortcut: K::new(M::COMMAND, Key::Num2), bare: false },
         Shortcut { keys: "Ctrl+3", action: "Dispatch panel", shortcut: K::new(M::COMMAND, Key::Num3), bare: false },
         Shortcut { keys: "Ctrl+4", action: "Jobs panel", shortcut: K::new(M::COMMAND, Key::Num4), bare: false },
+        Shortcut { keys: "Ctrl+5", action: "Plans panel", shortcut: K::new(M::COMMAND, Key::Num5), bare: false },
         Shortcut { keys: "Esc", action: "STOP the executing plan (any panel)", shortcut: K::new(M::NONE, Key::Escape), bare: false },
         Shortcut { keys: "Ctrl+T", action: "light / dark theme", shortcut: K::new(M::COMMAND, Key::T), bare: false },
         Shortcut { keys: "Ctrl+L", action: "load the rollout (scene, seed, controller)", shortcut: K::new(M::COMMAND, Key::L), bare: false },
@@ -121,6 +130,7 @@ pub struct StudioApp {
     pub help_open: bool,
     pub annotate: annotate_panel::AnnotatePanel,
     pub dispatch: dispatch_panel::DispatchPanel,
+    pub plans: plans_panel::PlansPanel,
     /// The import job whose end refreshes the Annotate panel.
     import_job: Option<usize>,
     ctx: egui::Context,
@@ -139,7 +149,7 @@ impl StudioApp {
         rollout.send(RolloutCommand::Speed(state.rollout.speed));
         rollout.send(RolloutCommand::View(state.rollout.view.clone()));
         ctx.set_theme(if state.dark { egui::Theme::Dark } else { egui::Theme::Light });
-        Self { state, runner: JobRunner::default(), rollout, help_open: false, annotate: Default::default(), dispatch: Default::default(), import_job: None, ctx: ctx.clone(), last_frame_s: 0.0 }
+        Self { state, runner: JobRunner::default(), rollout, help_open: false, annotate: Default::default(), dispatch: Default::default(), plans: Default::default(), import_job: None, ctx: ctx.clone(), last_frame_s: 0.0 }
     }
 
     /// Draws one frame into `ui` and then runs the commands the panels returned.
@@ -204,6 +214,7 @@ impl StudioApp {
             Panel::Annotate => self.annotate.ui(ui, &mut self.state.annotate, &mut cmds),
             Panel::Dispatch => self.dispatch.ui(ui, &mut self.state.dispatch, &mut cmds),
             Panel::Jobs => self.state.jobs.ui(ui, &self.runner, &mut cmds),
+            Panel::Plans => self.plans.ui(ui, &mut self.state.plans, &self.runner, &mut cmds),
         });
         if self.help_open {
             let mut open = true;
@@ -256,6 +267,7 @@ impl StudioApp {
                     "Ctrl+2" => cmds.push(Command::ShowPanel(Panel::Annotate)),
                     "Ctrl+3" => cmds.push(Command::ShowPanel(Panel::Dispatch)),
                     "Ctrl+4" => cmds.push(Command::ShowPanel(Panel::Jobs)),
+                    "Ctrl+5" => cmds.push(Command::ShowPanel(Panel::Plans)),
                     "Esc" => self.dispatch.stop.store(true, std::sync::atomic::Ordering::SeqCst),
                     "Ctrl+T" => cmds.push(Command::ToggleTheme),
                     "Ctrl+L" => cmds.push(Command::Rollout(RolloutCommand::Load(self.state.rollout.current_request()))),
@@ -291,6 +303,22 @@ impl StudioApp {
             }
             Command::ToggleHelp => self.help_open = !self.help_open,
             Command::OpenCorpus => self.annotate.open(&self.state.annotate, &self.ctx),
+            Command::StartPlannerBatch => {
+                let spec = JobSpec::EvalPlanner(crate::jobs::planner::EvalPlannerJob { corpus: self.state.plans.corpus.clone().into(), planner: "heuristic".into(), limit: 0, out: None });
+                let c = self.ctx.clone();
+                self.plans.batch_job = Some(self.runner.start(spec, move || c.request_repaint()));
+            }
+            Command::ReviewInAnnotate(corpus, id) => {
+                self.state.annotate.corpus = corpus.display().to_string();
+                self.state.annotate.filter = Default::default();
+                self.annotate.open(&self.state.annotate, &self.ctx);
+                if let Some(s) = &mut self.annotate.session {
+                    if let Some(i) = s.rows.iter().position(|r| r.id == id) {
+                        s.select(i);
+                    }
+                }
+                self.state.panel = Panel::Annotate;
+            }
             Command::ReplayInRollout(req) => {
                 self.state.rollout.request = req.clone();
                 self.state.rollout.use_target = req.target_return.is_some();

@@ -1,0 +1,425 @@
+//! The Plans panel: what the planners say about a scene image, beside its label; the goal
+//! grasp pose drawn over the image when the scene is known; the return-to-go the plan means
+//! for the policy (a preview rollout beside the dataset's successful and failed episodes of
+//! the same strategy); and a batch view of disagreements over a corpus (run as the
+//! `eval-planner` job), each openable and sendable to the Annotate panel.
+
+use super::Command;
+use crate::jobs::planner::{EvalPlannerReport, PlannerRecord};
+use dexdiff_core::PlanTuple;
+use egui::{Color32, Pos2, Stroke, Vec2};
+use egui_plot::{Legend, Line, Plot, PlotPoints};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PlansSettings {
+    pub corpus: String,
+    pub prompt: String,
+    /// The dataset whose episodes give the return-to-go curves of a strategy.
+    pub dataset: String,
+    /// An image file and the scene it shows (for files outside a corpus).
+    pub file: String,
+    pub file_scene: String,
+}
+
+impl Default for PlansSettings {
+    fn default() -> Self {
+        Self { corpus: "corpus/sim".into(), prompt: "How to grasp the book?".into(), dataset: "data/basic".into(), file: String::new(), file_scene: "basic".into() }
+    }
+}
+
+/// One planner's answer.
+#[derive(Debug, Clone)]
+pub struct PlannerAnswer {
+    pub planner: String,
+    pub sentence: String,
+    /// The parsed tuple, or the parser's (or the planner's) reason.
+    pub tuple: Result<Option<PlanTuple>, String>,
+    pub ms: f64,
+}
+
+/// The image being looked at and what is known about it.
+#[derive(Clone)]
+pub struct PlanImage {
+    pub path: PathBuf,
+    pub scene: Option<String>,
+    pub seed: Option<u64>,
+    pub label: Option<String>,
+    pub corpus_id: Option<i64>,
+    pub rgb: Arc<(usize, usize, Vec<u8>)>,
+}
+
+#[derive(Default)]
+pub struct PlansPanel {
+    pub image: Option<PlanImage>,
+    pub answers: Arc<Mutex<Vec<PlannerAnswer>>>,
+    pub running: Arc<Mutex<bool>>,
+    pub message: Option<String>,
+    /// The goal grasp pose and object centre in pixels, for the chosen plan.
+    overlay: Option<(Option<(f64, f64)>, Option<(f64, f64)>)>,
+    /// (success, return-to-go curve) of the dataset's episodes of the chosen strategy.
+    pub dataset_curves: Vec<(bool, Vec<f64>)>,
+    pub preview_rtg: Option<Vec<f64>>,
+    pub target_return: Option<f64>,
+    pub batch: Option<EvalPlannerReport>,
+    pub batch_job: Option<usize>,
+    pub sort_by: usize,
+    texture: Option<(PathBuf, egui::TextureHandle)>,
+}
+
+fn load_rgb(path: &std::path::Path) -> Result<Arc<(usize, usize, Vec<u8>)>, String> {
+    let img = image::open(path).map_err(|e| format!("{}: {e}", path.display()))?.to_rgb8();
+    Ok(Arc::new((img.width() as usize, img.height() as usize, img.into_raw())))
+}
+
+impl PlansPanel {
+    /// Opens image `id` of the corpus (its scene and label come with it).
+    pub fn open_corpus_image(&mut self, settings: &PlansSettings, id: i64) -> Result<(), String> {
+        let c = dexdiff_annotate::Corpus::open(std::path::Path::new(&settings.corpus)).map_err(|e| e.to_string())?;
+        let row = c.image(id).map_err(|e| e.to_string())?.ok_or_else(|| format!("no image {id} in {}", settings.corpus))?;
+        let scene: serde_json::Value = serde_json::from_str(row.scene.as_deref().unwrap_or("{}")).unwrap_or_default();
+        let label = c.current_label(id).map_err(|e| e.to_string())?.and_then(|a| a.label.tuple()).map(|t| t.to_string());
+        let path = c.image_path(&row);
+        self.image = Some(PlanImage {
+            rgb: load_rgb(&path)?,
+            path,
+            scene: scene["scene"].as_str().map(String::from),
+            seed: scene["seed"].as_u64(),
+            label,
+            corpus_id: Some(id),
+        });
+        self.answers.lock().unwrap().clear();
+        self.overlay = None;
+        Ok(())
+    }
+
+    pub fn open_file(&mut self, settings: &PlansSettings) -> Result<(), String> {
+        let path = PathBuf::from(&settings.file);
+        self.image = Some(PlanImage { rgb: load_rgb(&path)?, path, scene: Some(settings.file_scene.clone()), seed: None, label: None, corpus_id: None });
+        self.answers.lock().unwrap().clear();
+        self.overlay = None;
+        Ok(())
+    }
+
+    /// Runs every planner on the image, on a worker thread.
+    pub fn run_planners(&mut self, settings: &PlansSettings, ctx: &egui::Context) {
+        let Some(img) = self.image.clone() else { return };
+        let (answers, running, prompt, ctx) = (self.answers.clone(), self.running.clone(), settings.prompt.clone(), ctx.clone());
+        *running.lock().unwrap() = true;
+        answers.lock().unwrap().clear();
+        std::thread::spawn(move || {
+            let t0 = std::time::Instant::now();
+            let heuristic = match &img.scene {
+                None => PlannerAnswer { planner: "heuristic".into(), sentence: String::new(), tuple: Err("the heuristic planner needs the scene's camera (pick the scene)".into()), ms: 0.0 },
+                Some(scene) => match crate::jobs::planner::plan_image(&img.path, scene, "front", &prompt) {
+                    Ok((p, ms)) => {
+                        let tuple = dexdiff_planner::parse(&p.sentence).map(|x| x.tuple().cloned()).map_err(|e| e.to_string());
+                        PlannerAnswer { planner: "heuristic".into(), sentence: p.sentence, tuple, ms }
+                    }
+                    Err(e) => PlannerAnswer { planner: "heuristic".into(), sentence: String::new(), tuple: Err(format!("{e:#}")), ms: t0.elapsed().as_secs_f64() * 1e3 },
+                },
+            };
+            let vlm = PlannerAnswer { planner: "vlm".into(), sentence: String::new(), tuple: Err("the vision-language planner is not built yet".into()), ms: 0.0 };
+            *answers.lock().unwrap() = vec![vlm, heuristic];
+            *running.lock().unwrap() = false;
+            ctx.request_repaint();
+        });
+    }
+
+    /// The goal pose, the return-to-go curves and the preview for `plan`.
+    fn explain(&mut self, settings: &PlansSettings, plan: &PlanTuple) {
+        let Some(img) = &self.image else { return };
+        self.overlay = None;
+        self.preview_rtg = None;
+        if let (Some(scene), Some(seed)) = (&img.scene, img.seed) {
+            let r = (|| -> anyhow::Result<_> {
+                let spec = dexdiff_sim::scenarios::load(scene)?;
+                let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec: spec.clone(), robot: dexdiff_sim::RobotSource::Builtin })?;
+                env.reset_with_plan(seed, plan.clone())?;
+                let (cam, _) = crate::jobs::planner::scene_camera(&spec, "front")?;
+                let (w, h) = (img.rgb.0, img.rgb.1);
+                let goal = cam.project(w, h, &env.goal_pose_world().pos);
+                let obj = cam.project(w, h, &env.object_pose().pos);
+                // The preview: the scripted expert executing the plan from this very start.
+                let req = crate::dispatch::PlanRequest { scenario: scene.clone(), seed, plan: plan.clone(), sentence: String::new(), controller: crate::jobs::sim::SimPolicy::Expert, checkpoint: None, target_return: None };
+                let mut rewards = vec![];
+                crate::dispatch::robot::run_closed_loop(&mut env, &req, None, &std::sync::atomic::AtomicBool::new(false), &mut |_, _, r| rewards.push(r))?;
+                let r32: Vec<f32> = rewards.iter().map(|&x| x as f32).collect();
+                Ok((goal, obj, dexdiff_core::dataset::returns_to_go(&r32).into_iter().map(|v| v as f64).collect::<Vec<_>>()))
+            })();
+            match r {
+                Ok((goal, obj, rtg)) => {
+                    self.overlay = Some((goal, obj));
+                    self.preview_rtg = Some(rtg);
+                }
+                Err(e) => self.message = Some(format!("{e:#}")),
+            }
+        }
+        self.dataset_curves.clear();
+        self.target_return = None;
+        match dexdiff_core::dataset::Dataset::open(std::path::Path::new(&settings.dataset)) {
+            Ok(ds) => {
+                let strategy = plan.to_string();
+                let eps = ds.episodes_with(Some(&strategy));
+                let mut best: Vec<f64> = vec![];
+                for e in eps.iter().take(60) {
+                    let curve: Vec<f64> = ds.rtg[e.from_index..e.from_index + e.length].iter().map(|&v| v as f64).collect();
+                    if e.success {
+                        best.push(curve[0]);
+                    }
+                    self.dataset_curves.push((e.success, curve));
+                }
+                // The target return a GCAD checkpoint trained on this data is given: the best returns.
+                best.sort_by(|a, b| b.total_cmp(a));
+                self.target_return = best.first().copied();
+                if eps.is_empty() {
+                    self.message = Some(format!("{} has no episodes of {strategy}", settings.dataset));
+                }
+            }
+            Err(e) => self.message = Some(format!("{e}")),
+        }
+    }
+
+    pub fn ui(&mut self, ui: &mut egui::Ui, settings: &mut PlansSettings, runner: &super::job_runner::JobRunner, cmds: &mut Vec<Command>) {
+        // The batch job's report, once it is done.
+        if let Some(id) = self.batch_job {
+            if let Some(out) = runner.get(id).and_then(|j| j.output()) {
+                self.batch = serde_json::from_value(out.report).ok();
+                self.batch_job = None;
+            }
+        }
+        ui.horizontal_wrapped(|ui| {
+            let l = ui.label("Corpus").id;
+            ui.add(egui::TextEdit::singleline(&mut settings.corpus).desired_width(160.0)).labelled_by(l);
+            let l = ui.label("Image id").id;
+            let mut id = self.image.as_ref().and_then(|i| i.corpus_id).unwrap_or(1);
+            let changed = ui.add(egui::DragValue::new(&mut id).range(1..=i64::MAX)).labelled_by(l).changed();
+            if ui.button("Open").clicked() || changed {
+                if let Err(e) = self.open_corpus_image(settings, id) {
+                    self.message = Some(e);
+                }
+            }
+            ui.separator();
+            let l = ui.label("or a file").id;
+            ui.add(egui::TextEdit::singleline(&mut settings.file).desired_width(160.0)).labelled_by(l);
+            let l = ui.label("of scene").id;
+            ui.add(egui::TextEdit::singleline(&mut settings.file_scene).desired_width(70.0)).labelled_by(l);
+            if ui.button("Open file").clicked() {
+                if let Err(e) = self.open_file(settings) {
+                    self.message = Some(e);
+                }
+            }
+        });
+        ui.horizontal(|ui| {
+            let l = ui.label("Prompt").id;
+            ui.add(egui::TextEdit::singleline(&mut settings.prompt).desired_width(240.0)).labelled_by(l);
+            if ui.add_enabled(self.image.is_some(), egui::Button::new("Run planners")).clicked() {
+                self.run_planners(settings, ui.ctx());
+            }
+            if *self.running.lock().unwrap() {
+                ui.spinner();
+            }
+            let l = ui.label("Dataset (RTG)").id;
+            ui.add(egui::TextEdit::singleline(&mut settings.dataset).desired_width(120.0)).labelled_by(l);
+        });
+        if let Some(m) = &self.message {
+            ui.colored_label(Color32::from_rgb(220, 140, 60), m);
+        }
+        ui.separator();
+        ui.horizontal_top(|ui| {
+            ui.vertical(|ui| {
+                ui.set_width(360.0);
+                self.image_view(ui);
+            });
+            ui.vertical(|ui| self.answers_view(ui, settings));
+        });
+        ui.separator();
+        self.batch_view(ui, settings, cmds);
+    }
+
+    fn image_view(&mut self, ui: &mut egui::Ui) {
+        let Some(img) = &self.image else {
+            ui.label("Open a corpus image (by id) or a file.");
+            return;
+        };
+        if self.texture.as_ref().map(|t| &t.0) != Some(&img.path) {
+            let ci = egui::ColorImage::from_rgb([img.rgb.0, img.rgb.1], &img.rgb.2);
+            self.texture = Some((img.path.clone(), ui.ctx().load_texture("plans-image", ci, egui::TextureOptions::LINEAR)));
+        }
+        let (_, tex) = self.texture.as_ref().unwrap();
+        let scale = 340.0 / img.rgb.0 as f32;
+        let resp = ui.image((tex.id(), Vec2::new(img.rgb.0 as f32, img.rgb.1 as f32) * scale));
+        if let Some((goal, obj)) = self.overlay {
+            let p = |(u, v): (f64, f64)| Pos2::new(resp.rect.left() + u as f32 * scale, resp.rect.top() + v as f32 * scale);
+            if let Some(o) = obj {
+                ui.painter().circle_stroke(p(o), 5.0, Stroke::new(2.0, Color32::WHITE));
+            }
+            if let Some(g) = goal {
+                ui.painter().circle_stroke(p(g), 7.0, Stroke::new(2.5, Color32::YELLOW));
+                ui.painter().text(p(g) + Vec2::new(9.0, -9.0), egui::Align2::LEFT_BOTTOM, "goal grasp", egui::FontId::proportional(12.0), Color32::YELLOW);
+            }
+        }
+        ui.label(format!("{} · scene {} · seed {}", img.path.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default(), img.scene.as_deref().unwrap_or("?"), img.seed.map(|s| s.to_string()).unwrap_or_else(|| "?".into())));
+        ui.label(format!("label: {}", img.label.as_deref().unwrap_or("none")));
+    }
+
+    fn answers_view(&mut self, ui: &mut egui::Ui, settings: &PlansSettings) {
+        let answers = self.answers.lock().unwrap().clone();
+        let label = self.image.as_ref().and_then(|i| i.label.clone());
+        let mut explain = None;
+        egui::Grid::new("plans-answers").striped(true).num_columns(5).show(ui, |ui| {
+            for h in ["planner", "sentence", "tuple", "vs label", "ms"] {
+                ui.strong(h);
+            }
+            ui.end_row();
+            for a in &answers {
+                ui.label(&a.planner);
+                ui.label(if a.sentence.is_empty() { "-" } else { &a.sentence });
+                match &a.tuple {
+                    Ok(Some(t)) => {
+                        if ui.link(t.to_string()).on_hover_text("show its goal pose and return-to-go").clicked() {
+                            explain = Some(t.clone());
+                        }
+                    }
+                    Ok(None) => {
+                        ui.label("no plan");
+                    }
+                    Err(e) => {
+                        ui.colored_label(Color32::from_rgb(220, 140, 60), e);
+                    }
+                }
+                let agree = match (&a.tuple, &label) {
+                    (Ok(Some(t)), Some(l)) => Some(t.to_string() == *l),
+                    _ => None,
+                };
+                match agree {
+                    Some(true) => ui.colored_label(Color32::from_rgb(60, 180, 90), "agrees"),
+                    Some(false) => ui.colored_label(Color32::from_rgb(220, 80, 60), "differs"),
+                    None => ui.label("-"),
+                };
+                ui.label(format!("{:.2}", a.ms));
+                ui.end_row();
+            }
+        });
+        if let Some(t) = explain {
+            self.explain(settings, &t);
+        }
+        if !self.dataset_curves.is_empty() || self.preview_rtg.is_some() {
+            if let Some(t) = self.target_return {
+                ui.label(format!("target return for the policy: {t:.3} (the best return of the dataset's episodes of this strategy)"));
+            }
+            let pts = |v: &[f64]| PlotPoints::from_iter(v.iter().enumerate().map(|(i, &y)| [i as f64, y]));
+            Plot::new("plans-rtg").height(200.0).legend(Legend::default()).allow_scroll(false).show(ui, |pl| {
+                for (ok, c) in &self.dataset_curves {
+                    let line = Line::new(if *ok { "dataset: success" } else { "dataset: failure" }, pts(c)).color(if *ok { Color32::from_rgba_unmultiplied(60, 180, 90, 90) } else { Color32::from_rgba_unmultiplied(220, 80, 60, 90) });
+                    pl.line(line);
+                }
+                if let Some(p) = &self.preview_rtg {
+                    pl.line(Line::new("preview rollout", pts(p)).color(Color32::YELLOW).width(2.5));
+                }
+            });
+        }
+    }
+
+    fn batch_view(&mut self, ui: &mut egui::Ui, settings: &PlansSettings, cmds: &mut Vec<Command>) {
+        ui.horizontal(|ui| {
+            ui.strong("Batch");
+            if ui.add_enabled(self.batch_job.is_none(), egui::Button::new("Run the heuristic planner over the corpus")).clicked() {
+                cmds.push(Command::StartPlannerBatch);
+            }
+            if self.batch_job.is_some() {
+                ui.spinner();
+                ui.label("running as a job (see Jobs)");
+            }
+        });
+        let Some(r) = &self.batch else { return };
+        ui.label(format!(
+            "{} images: tuple {:.1}%, structure {:.1}%, direction {:.1}% agree with the labels · {:.2} ms per image",
+            r.images,
+            100.0 * r.tuple_accuracy,
+            100.0 * r.structure_accuracy,
+            100.0 * r.direction_accuracy,
+            r.mean_ms
+        ));
+        ui.horizontal_top(|ui| {
+            for (name, conf) in [("structure", &r.structure_confusion), ("push direction", &r.direction_confusion)] {
+                ui.vertical(|ui| {
+                    ui.label(format!("{name}: label (rows) × planner (columns)"));
+                    confusion(ui, conf);
+                });
+            }
+        });
+        let mut rows: Vec<&PlannerRecord> = r.records.iter().filter(|x| x.reference != x.predicted).collect();
+        match self.sort_by {
+            1 => rows.sort_by(|a, b| a.reference.cmp(&b.reference)),
+            2 => rows.sort_by(|a, b| a.predicted.cmp(&b.predicted)),
+            _ => rows.sort_by_key(|x| x.image_id),
+        }
+        ui.label(format!("{} disagreements", rows.len()));
+        let mut open = None;
+        let mut send = None;
+        egui::ScrollArea::vertical().id_salt("plans-batch").max_height(220.0).show(ui, |ui| {
+            egui::Grid::new("plans-disagreements").striped(true).show(ui, |ui| {
+                for (i, h) in ["image", "label", "planner"].iter().enumerate() {
+                    if ui.selectable_label(self.sort_by == i, format!("{h} (sort)")).clicked() {
+                        self.sort_by = i;
+                    }
+                }
+                ui.label("");
+                ui.end_row();
+                for x in rows.iter().take(500) {
+                    ui.label(format!("{} {}", x.image_id, x.path));
+                    ui.label(x.reference.as_deref().unwrap_or("none"));
+                    ui.label(x.predicted.as_deref().unwrap_or("none"));
+                    ui.horizontal(|ui| {
+                        if ui.button("open").clicked() {
+                            open = Some(x.image_id);
+                        }
+                        if ui.button("to Annotate").clicked() {
+                            send = Some(x.image_id);
+                        }
+                    });
+                    ui.end_row();
+                }
+            });
+        });
+        if let Some(id) = open {
+            if let Err(e) = self.open_corpus_image(settings, id) {
+                self.message = Some(e);
+            }
+        }
+        if let Some(id) = send {
+            cmds.push(Command::ReviewInAnnotate(settings.corpus.clone().into(), id));
+        }
+    }
+}
+
+/// A confusion matrix as a grid of cells shaded by count.
+fn confusion(ui: &mut egui::Ui, c: &std::collections::BTreeMap<String, std::collections::BTreeMap<String, usize>>) {
+    let mut cols: Vec<&String> = c.values().flat_map(|r| r.keys()).collect();
+    cols.sort();
+    cols.dedup();
+    let max = c.values().flat_map(|r| r.values()).copied().max().unwrap_or(1).max(1);
+    egui::Grid::new(ui.next_auto_id()).show(ui, |ui| {
+        ui.label("");
+        for k in &cols {
+            ui.strong(k.as_str());
+        }
+        ui.end_row();
+        for (row, counts) in c {
+            ui.strong(row);
+            for k in &cols {
+                let n = counts.get(*k).copied().unwrap_or(0);
+                let t = n as f32 / max as f32;
+                let (rect, _) = ui.allocate_exact_size(Vec2::new(48.0, 20.0), egui::Sense::hover());
+                let col = if row == *k { Color32::from_rgb(40, (80.0 + 150.0 * t) as u8, 60) } else { Color32::from_rgb((80.0 + 150.0 * t) as u8, 40, 40) };
+                ui.painter().rect_filled(rect, 2.0, if n == 0 { ui.visuals().faint_bg_color } else { col });
+                ui.painter().text(rect.center(), egui::Align2::CENTER_CENTER, n.to_string(), egui::FontId::proportional(12.0), Color32::WHITE);
+            }
+            ui.end_row();
+        }
+    });
+}
