@@ -439,7 +439,19 @@ pub fn run(opts: GuiOptions) -> anyhow::Result<()> {
             }
             let mut app = StudioApp::with_recorder(&cc.egui_ctx, state, recorder);
             let annotate_bench = opts.bench_frames.is_some() && app.state.panel == Panel::Annotate;
-            if opts.corpus.is_some() {
+            let plans_bench = opts.bench_frames.is_some() && app.state.panel == Panel::Plans;
+            if let (Some(c), Panel::Plans) = (&opts.corpus, app.state.panel) {
+                // The Plans panel on the corpus's first image, both planners run; a benchmark
+                // also plans the whole corpus in the background.
+                app.state.plans.corpus = c.display().to_string();
+                if app.plans.open_corpus_image(&app.state.plans, 1).is_ok() {
+                    app.plans.run_planners(&app.state.plans, &cc.egui_ctx);
+                }
+                if opts.bench_frames.is_some() {
+                    app.apply(Command::StartPlannerBatch);
+                }
+            }
+            if opts.corpus.is_some() && app.state.panel != Panel::Plans {
                 app.annotate.open(&app.state.annotate, &cc.egui_ctx);
                 if let (true, Some(s)) = (annotate_bench, &mut app.annotate.session) {
                     s.auto_scroll = Some(37.0);
@@ -462,7 +474,7 @@ pub fn run(opts: GuiOptions) -> anyhow::Result<()> {
                 written: Default::default(),
                 frames: 0,
                 asked: false,
-                bench: opts.bench_frames.map(|n| FrameBench { want: n, annotate: annotate_bench, ..Default::default() }),
+                bench: opts.bench_frames.map(|n| FrameBench { want: n, annotate: annotate_bench || plans_bench, ..Default::default() }),
             }))
         }),
     )
@@ -538,7 +550,7 @@ impl ScreenshotWrapper {
             return true;
         }
         let loaded = !self.expect_rollout || (s.loaded.is_some() && s.frame.is_some());
-        let thumbnails = self.app.annotate.session.as_ref().is_none_or(|a| a.pending_thumbnails() == 0);
+        let thumbnails = self.app.annotate.session.as_ref().is_none_or(|a| a.pending_thumbnails() == 0) && !*self.app.plans.running.lock().unwrap();
         s.busy.is_none() && loaded && thumbnails && (!self.play || s.episode.is_some())
     }
 }
@@ -569,7 +581,14 @@ impl eframe::App for ScreenshotWrapper {
             if b.intervals.len() >= b.want && !b.reported {
                 b.reported = true;
                 let (images, textures) = self.app.annotate.session.as_ref().map(|s| (s.rows.len(), s.cached_textures())).unwrap_or((0, 0));
-                println!("{}", b.report(self.app.state.render_size, images, textures));
+                if self.app.state.panel == Panel::Plans {
+                    let p = self.app.runner.jobs.last().map(|j| j.shared.progress.lock().unwrap().clone()).unwrap_or_default();
+                    let mut r = b.report(self.app.state.render_size, images, textures);
+                    r = r.replace("scrolling the Annotate grid of 0 images (0 thumbnails cached)", &format!("on the Plans panel while eval-planner runs in the background ({}/{} images planned by then)", p.pos, p.total));
+                    println!("{r}");
+                } else {
+                    println!("{}", b.report(self.app.state.render_size, images, textures));
+                }
                 ctx.send_viewport_cmd(egui::ViewportCommand::Close);
             }
             ctx.request_repaint();

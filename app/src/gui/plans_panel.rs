@@ -361,30 +361,28 @@ impl PlansPanel {
         ui.label(format!("{} disagreements", rows.len()));
         let mut open = None;
         let mut send = None;
-        egui::ScrollArea::vertical().id_salt("plans-batch").max_height(220.0).show(ui, |ui| {
-            egui::Grid::new("plans-disagreements").striped(true).show(ui, |ui| {
-                for (i, h) in ["image", "label", "planner"].iter().enumerate() {
-                    if ui.selectable_label(self.sort_by == i, format!("{h} (sort)")).clicked() {
-                        self.sort_by = i;
+        ui.horizontal(|ui| {
+            for (i, h) in ["image", "label", "planner"].iter().enumerate() {
+                if ui.selectable_label(self.sort_by == i, format!("sort by {h}")).clicked() {
+                    self.sort_by = i;
+                }
+            }
+        });
+        // Virtualized: only the rows on screen are laid out, however many disagreements.
+        egui::ScrollArea::vertical().id_salt("plans-batch").max_height(220.0).show_rows(ui, 22.0, rows.len(), |ui, range| {
+            for x in &rows[range] {
+                ui.horizontal(|ui| {
+                    ui.add_sized([260.0, 20.0], egui::Label::new(format!("{} {}", x.image_id, x.path)).truncate());
+                    ui.add_sized([150.0, 20.0], egui::Label::new(x.reference.as_deref().unwrap_or("none")));
+                    ui.add_sized([150.0, 20.0], egui::Label::new(x.predicted.as_deref().unwrap_or("none")));
+                    if ui.button("open").clicked() {
+                        open = Some(x.image_id);
                     }
-                }
-                ui.label("");
-                ui.end_row();
-                for x in rows.iter().take(500) {
-                    ui.label(format!("{} {}", x.image_id, x.path));
-                    ui.label(x.reference.as_deref().unwrap_or("none"));
-                    ui.label(x.predicted.as_deref().unwrap_or("none"));
-                    ui.horizontal(|ui| {
-                        if ui.button("open").clicked() {
-                            open = Some(x.image_id);
-                        }
-                        if ui.button("to Annotate").clicked() {
-                            send = Some(x.image_id);
-                        }
-                    });
-                    ui.end_row();
-                }
-            });
+                    if ui.button("to Annotate").clicked() {
+                        send = Some(x.image_id);
+                    }
+                });
+            }
         });
         if let Some(id) = open {
             if let Err(e) = self.open_corpus_image(settings, id) {
