@@ -159,12 +159,19 @@ enum Job {
         #[arg(long)]
         resume: bool,
     },
-    /// Closed-loop evaluation of a policy checkpoint in a scene.
+    /// Closed-loop evaluation of a policy checkpoint in a scene (`eval merge` joins shards).
+    #[command(args_conflicts_with_subcommands = true)]
     Eval {
+        #[command(subcommand)]
+        what: Option<EvalWhat>,
         #[arg(long, default_value = "basic")]
         scenario: String,
         #[arg(long)]
-        checkpoint: PathBuf,
+        checkpoint: Option<PathBuf>,
+        /// Who chooses each episode's plan from its start image: oracle (the scene's designed
+        /// plan) or heuristic (ignored when --plan is given).
+        #[arg(long, default_value = "oracle")]
+        planner: String,
         #[arg(long, default_value_t = 35)]
         episodes: usize,
         #[arg(long, default_value_t = 0)]
@@ -256,6 +263,17 @@ enum Job {
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum EvalWhat {
+    /// Join the reports of `eval --shard i/n --out` runs into one report.
+    Merge {
+        #[arg(required = true)]
+        reports: Vec<PathBuf>,
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -404,11 +422,23 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let job = jobs::train::TrainJob { method, data, out, preset, steps, batch_size, lr, checkpoint_every, seed, strategy, resume };
             run_spec(JobSpec::Train(job), cli.json, progress.as_ref())?;
         }
-        Job::Eval { scenario, checkpoint, episodes, seed, plan, shard, threads, sampler, inference_steps, out } => {
+        Job::Eval { what: Some(EvalWhat::Merge { reports, out }), .. } => {
+            let r = jobs::eval::merge(&reports)?;
+            if let Some(path) = &out {
+                std::fs::write(path, serde_json::to_string_pretty(&r)?)?;
+            }
+            if cli.json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!("{} (merged from {} reports)", jobs::eval::summary(&r), reports.len());
+            }
+        }
+        Job::Eval { what: None, scenario, checkpoint, planner, episodes, seed, plan, shard, threads, sampler, inference_steps, out } => {
+            let checkpoint = checkpoint.ok_or_else(|| anyhow::anyhow!("eval needs --checkpoint RUN"))?;
             let shard = jobs::eval::parse_shard(&shard)?;
             let checkpoint = jobs::eval::checkpoint_dir(checkpoint);
             let sampler = sampler.map(|s| (s, inference_steps));
-            let job = jobs::eval::EvalJob { scenario, checkpoint, episodes, seed, threads, plan, shard, sampler, out };
+            let job = jobs::eval::EvalJob { scenario, checkpoint, episodes, seed, threads, plan, shard, sampler, out, planner };
             run_spec(JobSpec::Eval(job), cli.json, progress.as_ref())?;
         }
         Job::Corpus { what: CorpusWhat::Import { corpus, actor, paths } } => {

@@ -154,6 +154,7 @@ impl JobForm {
                 shard: (0, 1),
                 sampler: None,
                 out: opt(&self.eval_out).map(PathBuf::from),
+                planner: "oracle".into(),
             }),
             JobKind::CorpusRender => JobSpec::CorpusRender(crate::jobs::corpus::RenderJob {
                 out: need(&self.corpus, "the corpus folder")?,

@@ -26,6 +26,13 @@ pub struct EvalJob {
     /// Write the report (every episode's record) here as JSON, the job's config beside it.
     #[serde(default)]
     pub out: Option<PathBuf>,
+    /// Who plans each episode from its start image when `plan` is None: "oracle" or "heuristic".
+    #[serde(default = "oracle")]
+    pub planner: String,
+}
+
+fn oracle() -> String {
+    "oracle".into()
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -34,6 +41,8 @@ pub struct EvalReport {
     pub method: String,
     pub checkpoint: PathBuf,
     pub plan: String,
+    #[serde(default = "oracle")]
+    pub planner: String,
     pub episodes: Vec<EpisodeInfo>,
     pub successes: usize,
     pub success_rate: f64,
@@ -93,18 +102,28 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
         indices.len(),
         job.threads,
         progress,
-        || -> anyhow::Result<(Env, Arc<Policy>)> {
+        || -> anyhow::Result<(Env, Arc<Policy>, Option<dexdiff_sim::render::Renderer>)> {
             let mut policy = Policy::load(&job.checkpoint, None)?;
             if let Some((s, n)) = &job.sampler {
                 policy.cfg.sampler = s.clone();
                 policy.cfg.inference_steps = *n;
                 policy.cfg.validate().map_err(anyhow::Error::msg)?;
             }
-            Ok((Env::new(EnvConfig { spec: spec.clone(), robot: RobotSource::Builtin })?, Arc::new(policy)))
+            let env = Env::new(EnvConfig { spec: spec.clone(), robot: RobotSource::Builtin })?;
+            let renderer = (job.planner == "heuristic" && job.plan.is_none()).then(|| dexdiff_sim::render::Renderer::new(env.world.model(), 224, 224)).transpose()?;
+            Ok((env, Arc::new(policy), renderer))
         },
-        |(env, policy), k| -> anyhow::Result<EpisodeInfo> {
+        |(env, policy, renderer), k| -> anyhow::Result<EpisodeInfo> {
             let e = indices[k];
             let seed = EVAL_SEED_BASE + job.seed * dexdiff_sim::collect::SEEDS_PER_DATASET + e as u64;
+            let plan = match renderer {
+                Some(r) => match heuristic_plan(env, r, seed)? {
+                    Some(p) => p,
+                    // No plan: the episode fails as it stands (the policy is not run).
+                    None => return Ok(no_plan_episode(env, seed)),
+                },
+                None => plan.clone(),
+            };
             rollout(env, policy, &plan, seed)
         },
     )?;
@@ -115,11 +134,16 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
         scenario: spec.name.clone(),
         method,
         checkpoint: job.checkpoint.clone(),
-        plan: plan.to_string(),
+        plan: if job.plan.is_none() && job.planner == "heuristic" { "heuristic".into() } else { plan.to_string() },
+        planner: if job.plan.is_some() { "given".into() } else { job.planner.clone() },
         successes,
         success_rate: successes as f64 / episodes.len().max(1) as f64,
         ci95: wilson(successes, episodes.len()),
-        mean_distance_error: episodes.iter().map(|e| e.distance_error).sum::<f64>() / episodes.len().max(1) as f64,
+        // Episodes without a plan have no distance; the success rate counts them as failures.
+        mean_distance_error: {
+            let d: Vec<f64> = episodes.iter().map(|e| e.distance_error).filter(|d| d.is_finite()).collect();
+            d.iter().sum::<f64>() / d.len().max(1) as f64
+        },
         wall_time_s: wall,
         episodes_per_s: episodes.len() as f64 / wall,
         episodes,
@@ -132,6 +156,81 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
         std::fs::write(path.with_extension("config.json"), serde_json::to_string_pretty(job)?)?;
     }
     Ok(report)
+}
+
+/// The heuristic planner's plan for the start state of episode `seed` (front camera image).
+fn heuristic_plan(env: &mut Env, r: &mut dexdiff_sim::render::Renderer, seed: u64) -> anyhow::Result<Option<PlanTuple>> {
+    env.reset(seed)?;
+    let cam = env.world.idx.camera("front").ok_or_else(|| anyhow::anyhow!("scene {} has no front camera", env.spec().name))?;
+    r.set_view(env.world.model(), dexdiff_sim::render::View::Fixed(cam));
+    let img = r.render(&mut env.world.data)?;
+    let (pin, table_z) = super::planner::scene_camera(env.spec(), "front")?;
+    let p = dexdiff_planner::heuristic::plan(
+        &dexdiff_planner::heuristic::Rgb { width: img.width, height: img.height, data: &img.data },
+        &pin,
+        &env.spec().object.name,
+        &dexdiff_planner::heuristic::HeuristicConfig { table_z, ..Default::default() },
+    );
+    Ok(p.plan)
+}
+
+fn no_plan_episode(env: &Env, seed: u64) -> EpisodeInfo {
+    EpisodeInfo {
+        seed,
+        plan: "none".into(),
+        steps: 0,
+        success: false,
+        distance_error: f64::NAN,
+        pos_error: f64::NAN,
+        rot_error: f64::NAN,
+        lift_height: 0.0,
+        both_fingers: false,
+        object_tilt: env.object_tilt(),
+        episode_return: 0.0,
+    }
+}
+
+/// Joins shard reports of one evaluation (same scene, method, checkpoint, planner and plan).
+pub fn merge(paths: &[PathBuf]) -> anyhow::Result<EvalReport> {
+    let mut reports = vec![];
+    for p in paths {
+        let r: EvalReport = serde_json::from_str(&std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?).map_err(|e| anyhow::anyhow!("{}: not an eval report: {e}", p.display()))?;
+        reports.push((p, r));
+    }
+    let (p0, first) = &reports[0];
+    let key = |r: &EvalReport| (r.scenario.clone(), r.method.clone(), r.checkpoint.clone(), r.planner.clone(), r.plan.clone());
+    let mut episodes: Vec<EpisodeInfo> = vec![];
+    let mut wall = 0.0f64;
+    for (p, r) in &reports {
+        if key(r) != key(first) {
+            anyhow::bail!("{} is another evaluation than {} ({:?} vs {:?})", p.display(), p0.display(), key(r), key(first));
+        }
+        for e in &r.episodes {
+            if episodes.iter().any(|x| x.seed == e.seed) {
+                anyhow::bail!("{}: episode seed {} is in two shards", p.display(), e.seed);
+            }
+            episodes.push(e.clone());
+        }
+        wall = wall.max(r.wall_time_s);
+    }
+    episodes.sort_by_key(|e| e.seed);
+    let successes = episodes.iter().filter(|e| e.success).count();
+    let n = episodes.len().max(1) as f64;
+    let scored: Vec<f64> = episodes.iter().map(|e| e.distance_error).filter(|d| d.is_finite()).collect();
+    Ok(EvalReport {
+        scenario: first.scenario.clone(),
+        method: first.method.clone(),
+        checkpoint: first.checkpoint.clone(),
+        plan: first.plan.clone(),
+        planner: first.planner.clone(),
+        successes,
+        success_rate: successes as f64 / n,
+        ci95: wilson(successes, episodes.len()),
+        mean_distance_error: scored.iter().sum::<f64>() / scored.len().max(1) as f64,
+        wall_time_s: wall,
+        episodes_per_s: episodes.len() as f64 / wall.max(1e-9),
+        episodes,
+    })
 }
 
 /// One closed-loop episode of `policy` executing `plan`.
