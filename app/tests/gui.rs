@@ -104,8 +104,9 @@ fn a_bad_checkpoint_is_reported_in_the_panel_and_nothing_else_changes() {
     assert!(h.query_by_label_contains("/nonexistent/run").is_some(), "and the panel shows it");
 }
 
-fn tiny_checkpoint() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dexdiff-gui-{}", std::process::id()));
+/// A tiny GCAD trained on a 4-episode dataset, in its own folder per caller (tests run in parallel).
+fn tiny_checkpoint(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dexdiff-gui-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let data = dir.join("data");
     let run = dir.join("run");
@@ -124,7 +125,7 @@ fn tiny_checkpoint() -> PathBuf {
 
 #[test]
 fn the_denoising_inspector_shows_every_iteration_of_a_real_checkpoint() {
-    let run = tiny_checkpoint();
+    let run = tiny_checkpoint("denoise");
     let mut st = StudioState::default();
     st.rollout.request.controller = ControllerChoice::Policy;
     st.rollout.request.checkpoint = Some(run.clone());
@@ -561,4 +562,32 @@ fn the_plans_panel_runs_both_planners_and_opens_a_disagreement() {
         let s = app(&h).annotate.session.as_ref().unwrap();
         assert!(disagreements.iter().any(|d| d.image_id == s.current().unwrap().id), "sent to the Annotate panel: {}", first.image_id);
     }
+}
+
+#[test]
+fn the_plans_panel_takes_the_rollout_image_and_previews_with_a_policy() {
+    let run = tiny_checkpoint("plans");
+    let mut st = StudioState::default();
+    st.plans.checkpoint = run.display().to_string();
+    st.plans.dataset = "/nonexistent".into();
+    let mut h = harness(st);
+    h.step();
+    h.get_by_label("Load").click();
+    wait_for(&mut h, "the scene", 60, |a| a.rollout.snapshot().frame.is_some());
+    h.state_mut().as_mut().unwrap().apply(Command::ShowPanel(Panel::Plans));
+    h.run_steps(3);
+    h.get_by_label("From the rollout").click();
+    h.run_steps(3);
+    let img = app(&h).plans.image.clone().expect("the rollout's image");
+    assert_eq!((img.rgb.0, img.rgb.1, img.scene.as_deref(), img.seed), (640, 480, Some("basic"), Some(1)));
+    h.get_by_label("Run planners").click();
+    wait_for(&mut h, "the planners", 30, |a| a.plans.answers.lock().unwrap().len() == 2);
+    let t = app(&h).plans.answers.lock().unwrap().iter().find(|a| a.planner == "heuristic").unwrap().tuple.clone().unwrap().unwrap();
+    h.get_by_label(&t.to_string()).click();
+    h.run_steps(3);
+    // The preview ran the checkpoint (its target return is shown) although the dataset is missing.
+    assert!(app(&h).plans.policy_target.is_some());
+    assert!(app(&h).plans.preview_rtg.as_ref().is_some_and(|r| !r.is_empty()));
+    assert!(h.query_by_label_contains("target return the policy is given").is_some());
+    assert!(app(&h).plans.message.as_deref().is_some_and(|m| m.contains("/nonexistent")), "the missing dataset is reported");
 }

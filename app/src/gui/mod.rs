@@ -214,7 +214,7 @@ impl StudioApp {
             Panel::Annotate => self.annotate.ui(ui, &mut self.state.annotate, &mut cmds),
             Panel::Dispatch => self.dispatch.ui(ui, &mut self.state.dispatch, &mut cmds),
             Panel::Jobs => self.state.jobs.ui(ui, &self.runner, &mut cmds),
-            Panel::Plans => self.plans.ui(ui, &mut self.state.plans, &self.runner, &mut cmds),
+            Panel::Plans => self.plans.ui(ui, &mut self.state.plans, &self.runner, &snap, &mut cmds),
         });
         if self.help_open {
             let mut open = true;

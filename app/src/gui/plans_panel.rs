@@ -23,11 +23,13 @@ pub struct PlansSettings {
     /// An image file and the scene it shows (for files outside a corpus).
     pub file: String,
     pub file_scene: String,
+    /// A policy run for the return-to-go preview (empty: the scripted expert).
+    pub checkpoint: String,
 }
 
 impl Default for PlansSettings {
     fn default() -> Self {
-        Self { corpus: "corpus/sim".into(), prompt: "How to grasp the book?".into(), dataset: "data/basic".into(), file: String::new(), file_scene: "basic".into() }
+        Self { corpus: "corpus/sim".into(), prompt: "How to grasp the book?".into(), dataset: "data/basic".into(), file: String::new(), file_scene: "basic".into(), checkpoint: String::new() }
     }
 }
 
@@ -64,6 +66,8 @@ pub struct PlansPanel {
     pub dataset_curves: Vec<(bool, Vec<f64>)>,
     pub preview_rtg: Option<Vec<f64>>,
     pub target_return: Option<f64>,
+    /// The target return the previewed policy checkpoint was given.
+    pub policy_target: Option<f64>,
     pub batch: Option<EvalPlannerReport>,
     pub batch_job: Option<usize>,
     pub sort_by: usize,
@@ -96,6 +100,30 @@ impl PlansPanel {
         Ok(())
     }
 
+    /// The Rollout panel's current image, when it shows a scene's front camera.
+    pub fn open_rollout(&mut self, snap: &super::rollout::RolloutSnapshot) -> Result<(), String> {
+        let req = snap.loaded.as_ref().ok_or("no rollout is loaded")?;
+        let frame = snap.frame.as_ref().ok_or("the rollout has no image yet")?;
+        // The heuristic reads the table through the scene's front camera: the view must be it.
+        let spec = dexdiff_sim::scenarios::load(&req.scenario).map_err(|e| e.to_string())?;
+        let (front, _) = crate::jobs::planner::scene_camera(&spec, "front").map_err(|e| e.to_string())?;
+        let cam = snap.camera.ok_or("the rollout has no camera")?;
+        if (cam.pos - front.pos).norm() > 1e-6 || (cam.mat - front.mat).norm() > 1e-4 {
+            return Err("switch the Rollout viewport to the front camera first".into());
+        }
+        self.image = Some(PlanImage {
+            path: PathBuf::from(format!("rollout:{}:{}:step{}", snap.scenario, req.seed, snap.step)),
+            scene: Some(snap.scenario.clone()),
+            seed: (snap.step == 0).then_some(req.seed),
+            label: Some(snap.plan.clone()),
+            corpus_id: None,
+            rgb: Arc::new((frame.width, frame.height, frame.data.clone())),
+        });
+        self.answers.lock().unwrap().clear();
+        self.overlay = None;
+        Ok(())
+    }
+
     pub fn open_file(&mut self, settings: &PlansSettings) -> Result<(), String> {
         let path = PathBuf::from(&settings.file);
         self.image = Some(PlanImage { rgb: load_rgb(&path)?, path, scene: Some(settings.file_scene.clone()), seed: None, label: None, corpus_id: None });
@@ -114,7 +142,7 @@ impl PlansPanel {
             let t0 = std::time::Instant::now();
             let heuristic = match &img.scene {
                 None => PlannerAnswer { planner: "heuristic".into(), sentence: String::new(), tuple: Err("the heuristic planner needs the scene's camera (pick the scene)".into()), ms: 0.0 },
-                Some(scene) => match crate::jobs::planner::plan_image(&img.path, scene, "front", &prompt) {
+                Some(scene) => match crate::jobs::planner::plan_rgb(img.rgb.0, img.rgb.1, &img.rgb.2, scene, "front", &prompt) {
                     Ok((p, ms)) => {
                         let tuple = dexdiff_planner::parse(&p.sentence).map(|x| x.tuple().cloned()).map_err(|e| e.to_string());
                         PlannerAnswer { planner: "heuristic".into(), sentence: p.sentence, tuple, ms }
@@ -143,10 +171,16 @@ impl PlansPanel {
                 let (w, h) = (img.rgb.0, img.rgb.1);
                 let goal = cam.project(w, h, &env.goal_pose_world().pos);
                 let obj = cam.project(w, h, &env.object_pose().pos);
-                // The preview: the scripted expert executing the plan from this very start.
-                let req = crate::dispatch::PlanRequest { scenario: scene.clone(), seed, plan: plan.clone(), sentence: String::new(), controller: crate::jobs::sim::SimPolicy::Expert, checkpoint: None, target_return: None };
+                // The preview: the policy (conditioned on this plan and its target return) or
+                // the scripted expert executing the plan from this very start.
+                let checkpoint = (!settings.checkpoint.trim().is_empty()).then(|| PathBuf::from(settings.checkpoint.trim()));
+                let controller = if checkpoint.is_some() { crate::jobs::sim::SimPolicy::Policy } else { crate::jobs::sim::SimPolicy::Expert };
+                let req = crate::dispatch::PlanRequest { scenario: scene.clone(), seed, plan: plan.clone(), sentence: String::new(), controller, checkpoint, target_return: None };
+                let policy = crate::dispatch::robot::load_policy(&req)?;
+                let target = policy.as_ref().map(|p| p.meta.target_return);
                 let mut rewards = vec![];
-                crate::dispatch::robot::run_closed_loop(&mut env, &req, None, &std::sync::atomic::AtomicBool::new(false), &mut |_, _, r| rewards.push(r))?;
+                crate::dispatch::robot::run_closed_loop(&mut env, &req, policy, &std::sync::atomic::AtomicBool::new(false), &mut |_, _, r| rewards.push(r))?;
+                self.policy_target = target;
                 let r32: Vec<f32> = rewards.iter().map(|&x| x as f32).collect();
                 Ok((goal, obj, dexdiff_core::dataset::returns_to_go(&r32).into_iter().map(|v| v as f64).collect::<Vec<_>>()))
             })();
@@ -183,7 +217,7 @@ impl PlansPanel {
         }
     }
 
-    pub fn ui(&mut self, ui: &mut egui::Ui, settings: &mut PlansSettings, runner: &super::job_runner::JobRunner, cmds: &mut Vec<Command>) {
+    pub fn ui(&mut self, ui: &mut egui::Ui, settings: &mut PlansSettings, runner: &super::job_runner::JobRunner, snap: &super::rollout::RolloutSnapshot, cmds: &mut Vec<Command>) {
         // The batch job's report, once it is done.
         if let Some(id) = self.batch_job {
             if let Some(out) = runner.get(id).and_then(|j| j.output()) {
@@ -212,6 +246,11 @@ impl PlansPanel {
                     self.message = Some(e);
                 }
             }
+            if ui.button("From the rollout").on_hover_text("The Rollout panel's current front-camera image").clicked() {
+                if let Err(e) = self.open_rollout(snap) {
+                    self.message = Some(e);
+                }
+            }
         });
         ui.horizontal(|ui| {
             let l = ui.label("Prompt").id;
@@ -224,6 +263,8 @@ impl PlansPanel {
             }
             let l = ui.label("Dataset (RTG)").id;
             ui.add(egui::TextEdit::singleline(&mut settings.dataset).desired_width(120.0)).labelled_by(l);
+            let l = ui.label("Policy run").id;
+            ui.add(egui::TextEdit::singleline(&mut settings.checkpoint).hint_text("empty: scripted expert").desired_width(140.0)).labelled_by(l);
         });
         if let Some(m) = &self.message {
             ui.colored_label(Color32::from_rgb(220, 140, 60), m);
@@ -308,9 +349,11 @@ impl PlansPanel {
             self.explain(settings, &t);
         }
         if !self.dataset_curves.is_empty() || self.preview_rtg.is_some() {
-            if let Some(t) = self.target_return {
-                ui.label(format!("target return for the policy: {t:.3} (the best return of the dataset's episodes of this strategy)"));
-            }
+            match (self.policy_target, self.target_return) {
+                (Some(t), _) => ui.label(format!("target return the policy is given: {t:.3} (its checkpoint's); preview = the policy")),
+                (None, Some(t)) => ui.label(format!("best return among the dataset's episodes of this strategy: {t:.3}; preview = the scripted expert")),
+                _ => ui.label(""),
+            };
             let pts = |v: &[f64]| PlotPoints::from_iter(v.iter().enumerate().map(|(i, &y)| [i as f64, y]));
             Plot::new("plans-rtg").height(200.0).legend(Legend::default()).allow_scroll(false).show(ui, |pl| {
                 for (ok, c) in &self.dataset_curves {
@@ -318,7 +361,7 @@ impl PlansPanel {
                     pl.line(line);
                 }
                 if let Some(p) = &self.preview_rtg {
-                    pl.line(Line::new("preview rollout", pts(p)).color(Color32::YELLOW).width(2.5));
+                    pl.line(Line::new(if self.policy_target.is_some() { "preview: policy" } else { "preview: expert" }, pts(p)).color(Color32::YELLOW).width(2.5));
                 }
             });
         }

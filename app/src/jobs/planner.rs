@@ -19,12 +19,17 @@ pub fn scene_camera(spec: &ScenarioSpec, camera: &str) -> anyhow::Result<(Pinhol
 
 /// Runs the heuristic planner on an image file seen by `camera` of `scenario`.
 pub fn plan_image(image: &Path, scenario: &str, camera: &str, prompt: &str) -> anyhow::Result<(HeuristicPlan, f64)> {
+    let img = image::open(image).map_err(|e| anyhow::anyhow!("{}: {e}", image.display()))?.to_rgb8();
+    plan_rgb(img.width() as usize, img.height() as usize, img.as_raw(), scenario, camera, prompt)
+}
+
+/// Runs the heuristic planner on an RGB image seen by `camera` of `scenario`.
+pub fn plan_rgb(width: usize, height: usize, data: &[u8], scenario: &str, camera: &str, prompt: &str) -> anyhow::Result<(HeuristicPlan, f64)> {
     let spec = dexdiff_sim::scenarios::load(scenario)?;
     let (cam, table_z) = scene_camera(&spec, camera)?;
-    let img = image::open(image).map_err(|e| anyhow::anyhow!("{}: {e}", image.display()))?.to_rgb8();
     let object = heuristic::object_of_prompt(prompt).ok_or_else(|| anyhow::anyhow!("the prompt '{prompt}' names no object (ask 'How to grasp the book?')"))?;
     let t0 = std::time::Instant::now();
-    let p = heuristic::plan(&Rgb { width: img.width() as usize, height: img.height() as usize, data: img.as_raw() }, &cam, &object, &HeuristicConfig { table_z, ..Default::default() });
+    let p = heuristic::plan(&Rgb { width, height, data }, &cam, &object, &HeuristicConfig { table_z, ..Default::default() });
     Ok((p, t0.elapsed().as_secs_f64() * 1e3))
 }
 
