@@ -530,7 +530,8 @@ fn the_plans_panel_runs_both_planners_and_opens_a_disagreement() {
     assert!(app(&h).plans.image.is_some(), "{:?}", app(&h).plans.message);
     assert!(h.query_by_label_contains("label: right<book, edge>").is_some());
     h.get_by_label("Run planners").click();
-    wait_for(&mut h, "the planners", 30, |a| a.plans.answers.lock().unwrap().len() == 2);
+    wait_for(&mut h, "the planners", 30, |a| a.plans.answers.lock().unwrap().len() == 2 && !*a.plans.running.lock().unwrap());
+    h.run_steps(2);
     // Both planners answer: the heuristic with a sentence and its parsed tuple, the VLM with why it cannot.
     let answers = app(&h).plans.answers.lock().unwrap().clone();
     let heur = answers.iter().find(|a| a.planner == "heuristic").unwrap();
@@ -541,7 +542,7 @@ fn the_plans_panel_runs_both_planners_and_opens_a_disagreement() {
     // Clicking the tuple shows its goal pose and the return-to-go it implies.
     h.get_by_label(&t.to_string()).click();
     h.run_steps(3);
-    assert!(app(&h).plans.preview_rtg.as_ref().is_some_and(|r| !r.is_empty()));
+    assert!(app(&h).plans.preview_rtg.as_ref().is_some_and(|r| !r.is_empty()), "{:?}", app(&h).plans.message);
     // The batch over the corpus, run as a job; the disagreements open one by one.
     h.get_by_label("Run the heuristic planner over the corpus").click();
     wait_for(&mut h, "the batch", 60, |a| a.plans.batch.is_some());
@@ -581,7 +582,8 @@ fn the_plans_panel_takes_the_rollout_image_and_previews_with_a_policy() {
     let img = app(&h).plans.image.clone().expect("the rollout's image");
     assert_eq!((img.rgb.0, img.rgb.1, img.scene.as_deref(), img.seed), (640, 480, Some("basic"), Some(1)));
     h.get_by_label("Run planners").click();
-    wait_for(&mut h, "the planners", 30, |a| a.plans.answers.lock().unwrap().len() == 2);
+    wait_for(&mut h, "the planners", 30, |a| a.plans.answers.lock().unwrap().len() == 2 && !*a.plans.running.lock().unwrap());
+    h.run_steps(2);
     let t = app(&h).plans.answers.lock().unwrap().iter().find(|a| a.planner == "heuristic").unwrap().tuple.clone().unwrap().unwrap();
     h.get_by_label(&t.to_string()).click();
     h.run_steps(3);
