@@ -166,6 +166,7 @@ enum Job {
         what: Option<EvalWhat>,
         #[arg(long, default_value = "basic")]
         scenario: String,
+        /// The policy run or checkpoint (default: the GCAD model that ships for the scene).
         #[arg(long)]
         checkpoint: Option<PathBuf>,
         /// Who chooses each episode's plan from its start image: oracle (the scene's designed
@@ -434,7 +435,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
         Job::Eval { what: None, scenario, checkpoint, planner, episodes, seed, plan, shard, threads, sampler, inference_steps, out } => {
-            let checkpoint = checkpoint.ok_or_else(|| anyhow::anyhow!("eval needs --checkpoint RUN"))?;
+            let checkpoint = checkpoint
+                .or_else(|| jobs::eval::default_checkpoint(&scenario))
+                .ok_or_else(|| anyhow::anyhow!("eval needs --checkpoint RUN (no default model ships for '{scenario}')"))?;
             let shard = jobs::eval::parse_shard(&shard)?;
             let checkpoint = jobs::eval::checkpoint_dir(checkpoint);
             let sampler = sampler.map(|s| (s, inference_steps));
@@ -552,8 +555,9 @@ fn open_window(w: WindowArgs) -> anyhow::Result<()> {
         "policy" => ControllerChoice::Policy,
         other => anyhow::bail!("--controller takes zero, expert or policy, not '{other}'"),
     };
-    if controller == ControllerChoice::Policy && w.checkpoint.is_none() {
-        anyhow::bail!("--controller policy needs --checkpoint RUN");
+    let checkpoint = w.checkpoint.or_else(|| w.scenario.as_deref().and_then(jobs::eval::default_checkpoint));
+    if controller == ControllerChoice::Policy && checkpoint.is_none() {
+        anyhow::bail!("--controller policy needs --checkpoint RUN (no default model ships for this scene)");
     }
     let panel = match w.panel.as_deref() {
         None => None,
@@ -576,7 +580,7 @@ fn open_window(w: WindowArgs) -> anyhow::Result<()> {
         .and_then(|(a, b)| Some([a.parse::<f32>().ok()?, b.parse::<f32>().ok()?]))
         .filter(|[a, b]| *a >= 400.0 && *b >= 300.0)
         .ok_or_else(|| anyhow::anyhow!("--window takes WIDTHxHEIGHT (at least 400x300), e.g. 1500x950"))?;
-    let rollout = scenario.map(|scenario| RolloutRequest { scenario, seed: w.seed, controller, checkpoint: w.checkpoint, target_return: None, plan: None });
+    let rollout = scenario.map(|scenario| RolloutRequest { scenario, seed: w.seed, controller, checkpoint: checkpoint.clone(), target_return: None, plan: None });
     gui::run(gui::GuiOptions { rollout, play: w.play, screenshot: w.screenshot, panel, rrd: w.rrd, bench_frames: w.bench_frames, corpus: w.corpus, glow, window })
 }
 

@@ -37,3 +37,12 @@ fn shards_merge_into_the_unsharded_report_and_the_heuristic_plans_each_episode()
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("in two shards"));
     assert!(Path::new(&p("whole.config.json")).exists(), "the config is written beside the report");
 }
+
+#[test]
+fn the_shipped_default_model_loads_for_its_scene() {
+    let dir = studio::jobs::eval::default_checkpoint("basic").expect("assets/models/basic-gcad ships");
+    let p = dexdiff_policy::Policy::load(&dir, Some(dexdiff_policy::Method::Gcad)).unwrap();
+    assert_eq!(p.meta.episodes, 400, "trained on the whole 400-episode basic dataset");
+    assert!(p.meta.target_return > 0.0);
+    assert_eq!(studio::jobs::eval::default_checkpoint("no-such-scene"), None);
+}

@@ -282,7 +282,11 @@ impl Worker {
             self.renderer = None;
         }
         if req.controller == ControllerChoice::Policy {
-            let dir = req.checkpoint.clone().ok_or_else(|| anyhow::anyhow!("choose a policy checkpoint (a run folder or its checkpoint/)"))?;
+            let dir = req
+                .checkpoint
+                .clone()
+                .or_else(|| crate::jobs::eval::default_checkpoint(&req.scenario))
+                .ok_or_else(|| anyhow::anyhow!("choose a policy checkpoint (a run folder or its checkpoint/); no default model ships for '{}'", req.scenario))?;
             let dir = crate::jobs::eval::checkpoint_dir(dir);
             if self.policy.as_ref().map(|p| &p.0) != Some(&dir) {
                 self.policy = Some((dir.clone(), Arc::new(Policy::load(&dir, None)?)));

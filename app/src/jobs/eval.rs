@@ -70,6 +70,13 @@ pub fn checkpoint_dir(p: PathBuf) -> PathBuf {
     }
 }
 
+/// The GCAD checkpoint that ships for a built-in scene (`assets/models/<scene>-gcad`), if any.
+/// `scripts/train-default-models.sh` retrains them.
+pub fn default_checkpoint(scene: &str) -> Option<PathBuf> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models").join(format!("{scene}-gcad"));
+    dir.join("config.json").is_file().then_some(dir)
+}
+
 /// Wilson score interval at 95% for k successes out of n.
 pub fn wilson(k: usize, n: usize) -> (f64, f64) {
     if n == 0 {
