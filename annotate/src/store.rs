@@ -319,10 +319,12 @@ impl Corpus {
         })
     }
 
-    pub fn annotations(&self, image: i64) -> Result<Vec<AnnotationRow>> {
-        let mut st = self.conn.prepare("SELECT image_id, annotator, label, prefilled, updated_at FROM annotations WHERE image_id = ?1 ORDER BY updated_at").map_err(|e| self.err(e))?;
+    /// Annotations selected by `filter` (a WHERE clause over `params`), oldest edit first.
+    fn query_annotations(&self, filter: &str, order: &str, params: impl rusqlite::Params) -> Result<Vec<AnnotationRow>> {
+        let sql = format!("SELECT image_id, annotator, label, prefilled, updated_at FROM annotations {filter} ORDER BY {order}");
+        let mut st = self.conn.prepare(&sql).map_err(|e| self.err(e))?;
         let rows = st
-            .query_map([image], |r| {
+            .query_map(params, |r| {
                 let label: String = r.get(2)?;
                 Ok(AnnotationRow {
                     image_id: r.get(0)?,
@@ -336,22 +338,13 @@ impl Corpus {
         rows.collect::<rusqlite::Result<Vec<_>>>().map_err(|e| self.err(e))
     }
 
+    pub fn annotations(&self, image: i64) -> Result<Vec<AnnotationRow>> {
+        self.query_annotations("WHERE image_id = ?1", "updated_at", [image])
+    }
+
     /// Every annotation of the corpus (exports, agreement).
     pub fn all_annotations(&self) -> Result<Vec<AnnotationRow>> {
-        let mut st = self.conn.prepare("SELECT image_id, annotator, label, prefilled, updated_at FROM annotations ORDER BY image_id, updated_at").map_err(|e| self.err(e))?;
-        let rows = st
-            .query_map([], |r| {
-                let label: String = r.get(2)?;
-                Ok(AnnotationRow {
-                    image_id: r.get(0)?,
-                    annotator: r.get(1)?,
-                    label: serde_json::from_str(&label).unwrap_or_default(),
-                    prefilled: r.get::<_, i64>(3)? != 0,
-                    updated_at: r.get(4)?,
-                })
-            })
-            .map_err(|e| self.err(e))?;
-        rows.collect::<rusqlite::Result<Vec<_>>>().map_err(|e| self.err(e))
+        self.query_annotations("", "image_id, updated_at", [])
     }
 
     /// The most recent label written by a person (not the oracle's pre-fill).

@@ -122,6 +122,8 @@ pub struct AnnotateSession {
     pub form: Label,
     /// Whether the sentence was typed by hand (else it follows the fields).
     pub sentence_edited: bool,
+    /// Whether the form shows the oracle's pre-filled draft (no person has saved it yet).
+    pub prefilled: bool,
     pub undo: Vec<(i64, Option<Label>)>,
     pub redo: Vec<(i64, Option<Label>)>,
     pub counts: Vec<(ReviewState, usize)>,
@@ -148,6 +150,7 @@ impl AnnotateSession {
             selected: 0,
             form: Label::default(),
             sentence_edited: false,
+            prefilled: false,
             undo: vec![],
             redo: vec![],
             counts: vec![],
@@ -183,7 +186,9 @@ impl AnnotateSession {
     }
 
     fn load_form(&mut self) {
-        self.form = self.current().and_then(|r| self.corpus.current_label(r.id).ok().flatten()).map(|a| a.label).unwrap_or_default();
+        let current = self.current().and_then(|r| self.corpus.current_label(r.id).ok().flatten());
+        self.prefilled = current.as_ref().is_some_and(|a| a.prefilled);
+        self.form = current.map(|a| a.label).unwrap_or_default();
         if self.form.prompt.is_empty() && !self.form.object.is_empty() {
             self.form.prompt = dexdiff_planner::prompt(&self.form.object);
         }
@@ -219,6 +224,7 @@ impl AnnotateSession {
                 self.undo.push((id, before));
                 self.redo.clear();
                 self.message = None;
+                self.prefilled = false;
             }
             Err(e) => self.message = Some((false, e.to_string())),
         }
@@ -635,8 +641,7 @@ fn detail(ui: &mut egui::Ui, s: &mut AnnotateSession, settings: &mut AnnotateSet
         let scale = (ui.available_width() / size.x).min(360.0 / size.y).min(3.0);
         ui.image((tex.id(), size * scale));
     }
-    let prefilled = s.corpus.current_label(row.id).ok().flatten().is_some_and(|a| a.prefilled);
-    if prefilled {
+    if s.prefilled {
         ui.colored_label(Color32::from_rgb(230, 180, 60), "pre-filled by the oracle (a draft, not a human label): check it and submit");
     }
     let reviewer = settings.reviewer;

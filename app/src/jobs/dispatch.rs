@@ -46,20 +46,9 @@ pub fn propose_plan(scenario: &str, seed: u64, planner: &str) -> anyhow::Result<
             Ok((t.clone(), dexdiff_planner::canonical_sentence(&t)))
         }
         "heuristic" => {
-            use dexdiff_sim::render::{Renderer, View};
-            let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec: spec.clone(), robot: dexdiff_sim::RobotSource::Builtin })?;
-            env.reset(seed)?;
-            let size = 224;
-            let mut r = Renderer::new(env.world.model(), size, size)?;
-            r.set_view(env.world.model(), View::Fixed(env.world.idx.camera("front").ok_or_else(|| anyhow::anyhow!("scene {scenario} has no front camera"))?));
-            let img = r.render(&mut env.world.data)?;
-            let (cam, table_z) = super::planner::scene_camera(&spec, "front")?;
-            let p = dexdiff_planner::heuristic::plan(
-                &dexdiff_planner::heuristic::Rgb { width: size, height: size, data: &img.data },
-                &cam,
-                &spec.object.name,
-                &dexdiff_planner::heuristic::HeuristicConfig { table_z, ..Default::default() },
-            );
+            let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec, robot: dexdiff_sim::RobotSource::Builtin })?;
+            let mut r = dexdiff_sim::render::Renderer::new(env.world.model(), 224, 224)?;
+            let p = super::planner::plan_start_state(&mut env, &mut r, seed)?;
             let t = p.plan.ok_or_else(|| anyhow::anyhow!("the heuristic planner has no plan: {}", p.sentence))?;
             Ok((t, p.sentence))
         }

@@ -124,7 +124,7 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
             let e = indices[k];
             let seed = EVAL_SEED_BASE + job.seed * dexdiff_sim::collect::SEEDS_PER_DATASET + e as u64;
             let plan = match renderer {
-                Some(r) => match heuristic_plan(env, r, seed)? {
+                Some(r) => match super::planner::plan_start_state(env, r, seed)?.plan {
                     Some(p) => p,
                     // No plan: the episode fails as it stands (the policy is not run).
                     None => return Ok(no_plan_episode(env, seed)),
@@ -135,26 +135,17 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
         },
     )?;
     progress.finish();
-    let successes = episodes.iter().filter(|e| e.success).count();
-    let wall = t0.elapsed().as_secs_f64();
-    let report = EvalReport {
-        scenario: spec.name.clone(),
-        method,
-        checkpoint: job.checkpoint.clone(),
-        plan: if job.plan.is_none() && job.planner == "heuristic" { "heuristic".into() } else { plan.to_string() },
-        planner: if job.plan.is_some() { "given".into() } else { job.planner.clone() },
-        successes,
-        success_rate: successes as f64 / episodes.len().max(1) as f64,
-        ci95: wilson(successes, episodes.len()),
-        // Episodes without a plan have no distance; the success rate counts them as failures.
-        mean_distance_error: {
-            let d: Vec<f64> = episodes.iter().map(|e| e.distance_error).filter(|d| d.is_finite()).collect();
-            d.iter().sum::<f64>() / d.len().max(1) as f64
+    let report = EvalReport::of_episodes(
+        EvalIdentity {
+            scenario: spec.name.clone(),
+            method,
+            checkpoint: job.checkpoint.clone(),
+            plan: if job.plan.is_none() && job.planner == "heuristic" { "heuristic".into() } else { plan.to_string() },
+            planner: if job.plan.is_some() { "given".into() } else { job.planner.clone() },
         },
-        wall_time_s: wall,
-        episodes_per_s: episodes.len() as f64 / wall,
         episodes,
-    };
+        t0.elapsed().as_secs_f64(),
+    );
     if let Some(path) = &job.out {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
@@ -163,22 +154,6 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
         std::fs::write(path.with_extension("config.json"), serde_json::to_string_pretty(job)?)?;
     }
     Ok(report)
-}
-
-/// The heuristic planner's plan for the start state of episode `seed` (front camera image).
-fn heuristic_plan(env: &mut Env, r: &mut dexdiff_sim::render::Renderer, seed: u64) -> anyhow::Result<Option<PlanTuple>> {
-    env.reset(seed)?;
-    let cam = env.world.idx.camera("front").ok_or_else(|| anyhow::anyhow!("scene {} has no front camera", env.spec().name))?;
-    r.set_view(env.world.model(), dexdiff_sim::render::View::Fixed(cam));
-    let img = r.render(&mut env.world.data)?;
-    let (pin, table_z) = super::planner::scene_camera(env.spec(), "front")?;
-    let p = dexdiff_planner::heuristic::plan(
-        &dexdiff_planner::heuristic::Rgb { width: img.width, height: img.height, data: &img.data },
-        &pin,
-        &env.spec().object.name,
-        &dexdiff_planner::heuristic::HeuristicConfig { table_z, ..Default::default() },
-    );
-    Ok(p.plan)
 }
 
 fn no_plan_episode(env: &Env, seed: u64) -> EpisodeInfo {
@@ -221,23 +196,40 @@ pub fn merge(paths: &[PathBuf]) -> anyhow::Result<EvalReport> {
         wall = wall.max(r.wall_time_s);
     }
     episodes.sort_by_key(|e| e.seed);
-    let successes = episodes.iter().filter(|e| e.success).count();
-    let n = episodes.len().max(1) as f64;
-    let scored: Vec<f64> = episodes.iter().map(|e| e.distance_error).filter(|d| d.is_finite()).collect();
-    Ok(EvalReport {
-        scenario: first.scenario.clone(),
-        method: first.method.clone(),
-        checkpoint: first.checkpoint.clone(),
-        plan: first.plan.clone(),
-        planner: first.planner.clone(),
-        successes,
-        success_rate: successes as f64 / n,
-        ci95: wilson(successes, episodes.len()),
-        mean_distance_error: scored.iter().sum::<f64>() / scored.len().max(1) as f64,
-        wall_time_s: wall,
-        episodes_per_s: episodes.len() as f64 / wall.max(1e-9),
-        episodes,
-    })
+    let id = EvalIdentity { scenario: first.scenario.clone(), method: first.method.clone(), checkpoint: first.checkpoint.clone(), plan: first.plan.clone(), planner: first.planner.clone() };
+    Ok(EvalReport::of_episodes(id, episodes, wall))
+}
+
+/// What an evaluation is of: the fields shards must share.
+pub struct EvalIdentity {
+    pub scenario: String,
+    pub method: String,
+    pub checkpoint: PathBuf,
+    pub plan: String,
+    pub planner: String,
+}
+
+impl EvalReport {
+    /// The report of `episodes`: success rate, its Wilson interval, mean D.
+    pub fn of_episodes(id: EvalIdentity, episodes: Vec<EpisodeInfo>, wall_time_s: f64) -> Self {
+        let successes = episodes.iter().filter(|e| e.success).count();
+        // Episodes without a plan have no distance; the success rate counts them as failures.
+        let scored: Vec<f64> = episodes.iter().map(|e| e.distance_error).filter(|d| d.is_finite()).collect();
+        EvalReport {
+            scenario: id.scenario,
+            method: id.method,
+            checkpoint: id.checkpoint,
+            plan: id.plan,
+            planner: id.planner,
+            successes,
+            success_rate: successes as f64 / episodes.len().max(1) as f64,
+            ci95: wilson(successes, episodes.len()),
+            mean_distance_error: scored.iter().sum::<f64>() / scored.len().max(1) as f64,
+            wall_time_s,
+            episodes_per_s: episodes.len() as f64 / wall_time_s.max(1e-9),
+            episodes,
+        }
+    }
 }
 
 /// One closed-loop episode of `policy` executing `plan`.

@@ -23,14 +23,30 @@ pub fn plan_image(image: &Path, scenario: &str, camera: &str, prompt: &str) -> a
     plan_rgb(img.width() as usize, img.height() as usize, img.as_raw(), scenario, camera, prompt)
 }
 
-/// Runs the heuristic planner on an RGB image seen by `camera` of `scenario`.
+/// Runs the heuristic planner on an RGB image seen by `camera` of `scenario`; also how long it took (ms).
 pub fn plan_rgb(width: usize, height: usize, data: &[u8], scenario: &str, camera: &str, prompt: &str) -> anyhow::Result<(HeuristicPlan, f64)> {
     let spec = dexdiff_sim::scenarios::load(scenario)?;
-    let (cam, table_z) = scene_camera(&spec, camera)?;
     let object = heuristic::object_of_prompt(prompt).ok_or_else(|| anyhow::anyhow!("the prompt '{prompt}' names no object (ask 'How to grasp the book?')"))?;
     let t0 = std::time::Instant::now();
-    let p = heuristic::plan(&Rgb { width, height, data }, &cam, &object, &HeuristicConfig { table_z, ..Default::default() });
+    let p = heuristic_on(&spec, camera, width, height, data, &object)?;
     Ok((p, t0.elapsed().as_secs_f64() * 1e3))
+}
+
+/// The heuristic planner on an image that `camera` of `spec` took: the one place that ties
+/// the planner to a scene's camera model and table height.
+pub fn heuristic_on(spec: &ScenarioSpec, camera: &str, width: usize, height: usize, data: &[u8], object: &str) -> anyhow::Result<HeuristicPlan> {
+    let (cam, table_z) = scene_camera(spec, camera)?;
+    Ok(heuristic::plan(&Rgb { width, height, data }, &cam, object, &HeuristicConfig { table_z, ..Default::default() }))
+}
+
+/// The heuristic planner on the start state of episode `seed` of `env`'s scene, seen by its
+/// front camera through `r`.
+pub fn plan_start_state(env: &mut dexdiff_sim::Env, r: &mut dexdiff_sim::render::Renderer, seed: u64) -> anyhow::Result<HeuristicPlan> {
+    env.reset(seed)?;
+    let cam = env.world.idx.camera("front").ok_or_else(|| anyhow::anyhow!("scene {} has no front camera", env.spec().name))?;
+    r.set_view(env.world.model(), dexdiff_sim::render::View::Fixed(cam));
+    let img = r.render(&mut env.world.data)?;
+    heuristic_on(env.spec(), "front", img.width, img.height, &img.data, &env.spec().object.name)
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -77,7 +93,7 @@ pub fn eval_planner(job: &EvalPlannerJob, progress: &dyn Progress) -> anyhow::Re
     if job.limit > 0 {
         rows.truncate(job.limit);
     }
-    let mut cams: BTreeMap<(String, String), (Pinhole, f64)> = BTreeMap::new();
+    let mut specs: BTreeMap<String, ScenarioSpec> = BTreeMap::new();
     let mut records = vec![];
     progress.start("eval-planner", rows.len() as u64);
     for row in &rows {
@@ -86,17 +102,17 @@ pub fn eval_planner(job: &EvalPlannerJob, progress: &dyn Progress) -> anyhow::Re
         }
         let scene: serde_json::Value = serde_json::from_str(row.scene.as_deref().unwrap_or("{}"))?;
         let (name, camera) = (scene["scene"].as_str().unwrap_or("").to_string(), scene["camera"].as_str().unwrap_or("front").to_string());
-        if !cams.contains_key(&(name.clone(), camera.clone())) {
+        if !specs.contains_key(&name) {
             let spec = dexdiff_sim::scenarios::load(&name).map_err(|e| anyhow::anyhow!("image {}: {e}", row.path))?;
-            cams.insert((name.clone(), camera.clone()), scene_camera(&spec, &camera)?);
+            specs.insert(name.clone(), spec);
         }
-        let (cam, table_z) = cams[&(name, camera)];
+        let spec = &specs[&name];
         let human = corpus.human_label(row.id)?.filter(|_| row.state == dexdiff_annotate::ReviewState::Accepted);
         let reference = human.clone().or(corpus.current_label(row.id)?);
         let object = reference.as_ref().map(|r| r.label.object.clone()).filter(|o| !o.is_empty()).unwrap_or_else(|| "book".into());
         let img = image::open(corpus.image_path(row)).map_err(|e| anyhow::anyhow!("{}: {e}", row.path))?.to_rgb8();
         let t0 = std::time::Instant::now();
-        let p = heuristic::plan(&Rgb { width: img.width() as usize, height: img.height() as usize, data: img.as_raw() }, &cam, &object, &HeuristicConfig { table_z, ..Default::default() });
+        let p = heuristic_on(spec, &camera, img.width() as usize, img.height() as usize, img.as_raw(), &object)?;
         let ms = t0.elapsed().as_secs_f64() * 1e3;
         records.push(PlannerRecord {
             image_id: row.id,
