@@ -20,21 +20,7 @@ pub struct CheckpointMeta {
     pub frames: usize,
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum CheckpointError {
-    #[error("checkpoint {dir}: {message}")]
-    Invalid { dir: String, message: String },
-    #[error("checkpoint {dir}: tensor '{name}' has shape {found:?}, the {method} network expects {expected:?}")]
-    Shape { dir: String, name: String, method: String, expected: Vec<usize>, found: Vec<usize> },
-    #[error("checkpoint {dir}: the {method} network expects tensor '{name}', which the file lacks (is it a checkpoint of another method?)")]
-    Missing { dir: String, name: String, method: String },
-    #[error("checkpoint {dir}: tensor '{name}' is not part of the {method} network (is it a checkpoint of another method?)")]
-    Unexpected { dir: String, name: String, method: String },
-}
-
-fn invalid(dir: &Path, m: impl std::fmt::Display) -> CheckpointError {
-    CheckpointError::Invalid { dir: dir.display().to_string(), message: m.to_string() }
-}
+pub use dexdiff_nn::checkpoint::{invalid, CheckpointError};
 
 pub fn save(dir: &Path, cfg: &PolicyConfig, norm: &Normalizer, meta: &CheckpointMeta, vars: &[(String, Var)], ema: &[Tensor]) -> anyhow::Result<()> {
     // Written into a sibling directory and renamed, so a crash never leaves half a checkpoint.
@@ -69,27 +55,7 @@ pub fn load_meta(dir: &Path) -> Result<(Normalizer, CheckpointMeta), CheckpointE
 
 /// Loads `file` into `vars`, checking names and shapes against the network.
 pub fn load_into(dir: &Path, file: &str, cfg: &PolicyConfig, vars: &[(String, Var)], dev: &Device) -> Result<Vec<Tensor>, CheckpointError> {
-    let p = dir.join(file);
-    let mut tensors = candle_core::safetensors::load(&p, dev).map_err(|e| invalid(dir, format!("{file}: {e}")))?;
-    let method = cfg.method.as_str().to_string();
-    let mut out = Vec::with_capacity(vars.len());
-    for (name, var) in vars {
-        let t = tensors.remove(name).ok_or_else(|| CheckpointError::Missing { dir: dir.display().to_string(), name: name.clone(), method: method.clone() })?;
-        if t.dims() != var.dims() {
-            return Err(CheckpointError::Shape {
-                dir: dir.display().to_string(),
-                name: name.clone(),
-                method,
-                expected: var.dims().to_vec(),
-                found: t.dims().to_vec(),
-            });
-        }
-        out.push(t);
-    }
-    if let Some(name) = tensors.keys().min() {
-        return Err(CheckpointError::Unexpected { dir: dir.display().to_string(), name: name.clone(), method });
-    }
-    Ok(out)
+    dexdiff_nn::checkpoint::load_checked(dir, file, cfg.method.as_str(), vars, dev)
 }
 
 pub struct TrainingState {

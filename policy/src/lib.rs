@@ -6,7 +6,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod data;
 pub mod models;
-pub mod nn;
+pub use dexdiff_nn as nn;
 pub mod policy;
 pub mod schedule;
 pub mod train;

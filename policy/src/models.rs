@@ -3,7 +3,7 @@
 //! Decision Transformer.
 
 use crate::config::{Method, PolicyConfig};
-use crate::nn::{add_broadcast_param, additive_mask, linear, mish, sinusoidal, Attention, Conv1dP, Ctx, Ffn, LayerNorm, Linear};
+use dexdiff_nn::{add_broadcast_param, additive_mask, linear, mish, sinusoidal, Attention, Conv1dP, Ctx, Ffn, LayerNorm, Linear};
 use candle_core::{Device, Module, Result, Tensor};
 use candle_nn::{GroupNorm, VarBuilder};
 

@@ -5,7 +5,7 @@ use crate::checkpoint::{self, CheckpointError, CheckpointMeta};
 use crate::config::{Method, PolicyConfig};
 use crate::data::{randn, Normalizer};
 use crate::models::{device, Net, DT_MAX_EPISODE_LEN};
-use crate::nn::Ctx;
+use dexdiff_nn::Ctx;
 use crate::schedule::NoiseSchedule;
 use crate::train::{build, sorted_vars};
 use candle_core::{Device, Tensor};

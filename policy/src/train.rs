@@ -6,21 +6,16 @@ use crate::checkpoint::{self, CheckpointMeta};
 use crate::config::{Method, PolicyConfig};
 use crate::data::{randn, Normalizer, Prepared, Trajectories};
 use crate::models::{device, Net};
-use crate::nn::Ctx;
+use dexdiff_nn::Ctx;
 use crate::schedule::NoiseSchedule;
-use candle_core::{DType, Device, Result, Tensor, Var};
+use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::io::Write;
 use std::path::Path;
 
-/// Variables in a stable (name) order.
-pub fn sorted_vars(vm: &VarMap) -> Vec<(String, Var)> {
-    let mut v: Vec<(String, Var)> = vm.data().lock().unwrap().iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-    v.sort_by(|a, b| a.0.cmp(&b.0));
-    v
-}
+pub use dexdiff_nn::optim::sorted_vars;
 
 fn is_embedding(name: &str) -> bool {
     name.ends_with("pos_emb") || name.contains("embed_timestep")
@@ -114,19 +109,7 @@ pub struct TrainReport {
 }
 
 fn lr_at(cfg: &PolicyConfig, step: usize) -> f64 {
-    let t = &cfg.train;
-    if step < t.warmup_steps {
-        return t.lr * (step + 1) as f64 / t.warmup_steps as f64;
-    }
-    let p = (step - t.warmup_steps) as f64 / (t.steps.saturating_sub(t.warmup_steps)).max(1) as f64;
-    t.lr * 0.5 * (1.0 + (std::f64::consts::PI * p.min(1.0)).cos())
-}
-
-fn ema_decay(cfg: &PolicyConfig, step: usize) -> f64 {
-    if step == 0 {
-        return 0.0;
-    }
-    (1.0 - (1.0 + step as f64).powf(-cfg.train.ema_power)).clamp(0.0, cfg.train.ema_max)
+    dexdiff_nn::optim::warmup_cosine(cfg.train.lr, cfg.train.warmup_steps, cfg.train.steps, step)
 }
 
 /// Trains `cfg.method` on `data` into the run directory `out`; `on_step(step, loss)`
@@ -187,29 +170,10 @@ pub fn train(
         opt_plain.set_learning_rate(lr);
         let loss = batch_loss(cfg, &net, &sched, &data_prep, &mut rng, &ctx, &dev)?;
         let mut grads = loss.backward()?;
-        // Global-norm gradient clipping (candle's optimizers have none).
-        let mut sq = 0.0f64;
-        for (_, v) in &vars {
-            if let Some(g) = grads.get(v.as_tensor()) {
-                sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
-            }
-        }
-        let norm_g = sq.sqrt();
-        if norm_g > cfg.train.grad_clip {
-            let s = cfg.train.grad_clip / (norm_g + 1e-6);
-            for (_, v) in &vars {
-                if let Some(g) = grads.remove(v.as_tensor()) {
-                    grads.insert(v.as_tensor(), (g * s)?);
-                }
-            }
-        }
+        dexdiff_nn::optim::clip_grad_norm(&mut grads, &vars, cfg.train.grad_clip)?;
         opt_decay.step(&grads)?;
         opt_plain.step(&grads)?;
-        let d = ema_decay(cfg, step);
-        for (e, (_, v)) in ema.iter_mut().zip(&vars) {
-            // Detached: an EMA that kept the graph would grow (and slow) with every step.
-            *e = ((&*e * d)? + (v.as_tensor().detach() * (1.0 - d))?)?.detach();
-        }
+        dexdiff_nn::optim::ema_update(&mut ema, &vars, dexdiff_nn::optim::ema_decay(cfg.train.ema_power, cfg.train.ema_max, step))?;
         last_loss = loss.to_scalar::<f32>()? as f64;
         step += 1;
         if step % 50 == 0 || step == cfg.train.steps {

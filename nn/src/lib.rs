@@ -1,6 +1,10 @@
 //! Building blocks written from differentiable primitives. candle 0.11's fused LayerNorm,
 //! softmax_last_dim, rms_norm and SDPA have no backward pass (they silently cut the
-//! gradient), so none of them is used here; `tests::every_parameter_gets_a_gradient` guards it.
+//! gradient), so none of them is used here; the policy's and the planner's
+//! `every_parameter_gets_a_gradient` tests guard it. Shared by the policy and the planner.
+
+pub mod checkpoint;
+pub mod optim;
 
 use candle_core::{Device, Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
@@ -89,10 +93,53 @@ pub fn add_broadcast_param(x: &Tensor, p: &Tensor) -> Result<Tensor> {
 pub struct Linear {
     weight: Tensor,
     bias: Tensor,
+    lora: Option<Lora>,
+}
+
+/// A LoRA adapter (Hu et al. 2021): `y += (α/r)·B·A·x` with A (r, in) and B (out, r); B starts
+/// at zero so an adapted model starts as the base model.
+struct Lora {
+    a: Tensor,
+    b: Tensor,
+    scale: f64,
 }
 
 impl Linear {
+    /// Attaches a rank-`rank` LoRA adapter whose A and B come from `vb` (`lora_a`, `lora_b`):
+    /// give `vb` a separate VarMap to train only the adapters.
+    pub fn add_lora(&mut self, rank: usize, alpha: f64, vb: VarBuilder) -> Result<()> {
+        let (o, i) = self.weight.dims2()?;
+        let bound = 1.0 / (i as f64).sqrt();
+        let a = vb.get_with_hints((rank, i), "lora_a", candle_nn::Init::Uniform { lo: -bound, up: bound })?;
+        let b = vb.get_with_hints((o, rank), "lora_b", candle_nn::Init::Const(0.0))?;
+        self.lora = Some(Lora { a, b, scale: alpha / rank as f64 });
+        Ok(())
+    }
+
+    /// The weight with the adapter folded in (W + (α/r)·B·A), for exporting a merged model.
+    pub fn merged_weight(&self) -> Result<Tensor> {
+        match &self.lora {
+            None => Ok(self.weight.clone()),
+            Some(l) => self.weight.clone() + (l.b.matmul(&l.a)? * l.scale)?,
+        }
+    }
+
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.forward_base(x)?;
+        match &self.lora {
+            None => Ok(y),
+            Some(l) => {
+                let dims = x.dims().to_vec();
+                let i = *dims.last().unwrap();
+                let x2 = x.reshape((x.elem_count() / i, i))?;
+                let d = (x2.matmul(&l.a.t()?)?.matmul(&l.b.t()?)? * l.scale)?;
+                let shape = y.shape().clone();
+                y + d.reshape(shape)?
+            }
+        }
+    }
+
+    fn forward_base(&self, x: &Tensor) -> Result<Tensor> {
         let dims = x.dims().to_vec();
         let i = *dims.last().unwrap();
         let n = x.elem_count() / i;
@@ -124,6 +171,7 @@ pub fn linear(i: usize, o: usize, vb: VarBuilder) -> Result<Linear> {
     Ok(Linear {
         weight: vb.get_with_hints((o, i), "weight", candle_nn::Init::Uniform { lo: -b, up: b })?,
         bias: vb.get_with_hints(o, "bias", candle_nn::Init::Uniform { lo: -b, up: b })?,
+        lora: None,
     })
 }
 
@@ -148,6 +196,14 @@ impl Attention {
             heads,
             p_drop,
         })
+    }
+
+    /// LoRA adapters on the four projections, under `vb`'s `q`, `k`, `v`, `o`.
+    pub fn add_lora(&mut self, rank: usize, alpha: f64, vb: VarBuilder) -> Result<()> {
+        self.q.add_lora(rank, alpha, vb.pp("q"))?;
+        self.k.add_lora(rank, alpha, vb.pp("k"))?;
+        self.v.add_lora(rank, alpha, vb.pp("v"))?;
+        self.o.add_lora(rank, alpha, vb.pp("o"))
     }
 
     pub fn forward(&self, xq: &Tensor, xkv: &Tensor, mask: Option<&Tensor>, ctx: &Ctx) -> Result<Tensor> {
