@@ -31,6 +31,11 @@ impl Label {
         }
     }
 
+    /// The label saying nothing is in reach (no skill, no structure), with the given sentence.
+    pub fn no_plan(object: &str, sentence: impl Into<String>) -> Self {
+        Self { prompt: format!("How to grasp the {object}?"), object: object.into(), sentence: sentence.into(), ..Default::default() }
+    }
+
     /// The plan tuple, when the label names a push with a structure and a direction.
     pub fn tuple(&self) -> Option<PlanTuple> {
         Some(PlanTuple::new(self.push?, self.object.clone(), self.structure?))
@@ -45,7 +50,8 @@ impl Label {
         if self.object.trim().is_empty() {
             p.push("no object".to_string());
         }
-        if self.skill.is_none() {
+        // No skill and no structure is the "nothing in reach" answer.
+        if self.skill.is_none() && (self.structure.is_some() || self.push.is_some()) {
             p.push("no skill".to_string());
         }
         if self.skill == Some(Skill::Push) {

@@ -170,9 +170,12 @@ enum Job {
         #[arg(long)]
         checkpoint: Option<PathBuf>,
         /// Who chooses each episode's plan from its start image: oracle (the scene's designed
-        /// plan) or heuristic (ignored when --plan is given).
+        /// plan), heuristic or vlm (ignored when --plan is given).
         #[arg(long, default_value = "oracle")]
         planner: String,
+        /// The vision-language planner for --planner vlm (default: assets/models/planner).
+        #[arg(long)]
+        planner_checkpoint: Option<PathBuf>,
         #[arg(long, default_value_t = 35)]
         episodes: usize,
         #[arg(long, default_value_t = 0)]
@@ -211,19 +214,69 @@ enum Job {
         camera: String,
         #[arg(long, default_value = "How to grasp the book?")]
         prompt: String,
+        /// heuristic or vlm.
         #[arg(long, default_value = "heuristic")]
         planner: String,
+        /// The vision-language planner (default: assets/models/planner).
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Beam width for the VLM's decoding (1: greedy).
+        #[arg(long, default_value_t = 1)]
+        beam: usize,
     },
     /// A planner over a corpus's rendered images, compared with their labels.
     EvalPlanner {
         #[arg(long)]
         corpus: PathBuf,
+        /// heuristic or vlm.
         #[arg(long, default_value = "heuristic")]
         planner: String,
+        /// The vision-language planner (default: assets/models/planner).
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Only this split of the corpus: train, validation or test.
+        #[arg(long)]
+        split: Option<String>,
         #[arg(long, default_value_t = 0)]
         limit: usize,
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// Train the vision-language planner on a corpus (train split; validation split held out).
+    TrainPlanner {
+        #[arg(long)]
+        corpus: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// tiny, cpu or gpu.
+        #[arg(long, default_value = "cpu")]
+        preset: String,
+        #[arg(long)]
+        steps: Option<usize>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Fine-tune LoRA adapters of a trained planner on a second corpus (the base stays frozen).
+    FinetunePlanner {
+        #[arg(long)]
+        corpus: PathBuf,
+        /// The planner to adapt (default: assets/models/planner).
+        #[arg(long)]
+        base: Option<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 8)]
+        rank: usize,
+        #[arg(long, default_value_t = 16.0)]
+        alpha: f64,
+        #[arg(long, default_value_t = 600)]
+        steps: usize,
+        #[arg(long, default_value_t = 32)]
+        batch_size: usize,
+        #[arg(long, default_value_t = 2e-3)]
+        lr: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
     /// The operator flow on the simulated robot: propose, preview, approve (--approve), dispatch, audit.
     Dispatch {
@@ -231,9 +284,12 @@ enum Job {
         scenario: String,
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// oracle or heuristic (the vision-language planner is not built yet).
+        /// oracle, heuristic or vlm.
         #[arg(long, default_value = "heuristic")]
         planner: String,
+        /// The vision-language planner for --planner vlm (default: assets/models/planner).
+        #[arg(long)]
+        planner_checkpoint: Option<PathBuf>,
         /// The policy run to execute with (default: the scripted expert).
         #[arg(long)]
         checkpoint: Option<PathBuf>,
@@ -321,6 +377,10 @@ enum CorpusWhat {
         seed: u64,
         #[arg(long, default_value_t = jobs::default_threads())]
         threads: usize,
+        /// Randomized layouts (lab: as the built-in scenes; shelf: unseen structures for
+        /// fine-tuning) derived from the first --scenario (default basic), with careful oracle plans.
+        #[arg(long)]
+        layouts: Option<dexdiff_sim::layouts::LayoutStyle>,
     },
     /// Images per review state and agreement per field.
     Stats {
@@ -346,6 +406,15 @@ enum BenchWhat {
         #[arg(long, default_value_t = 50)]
         reps: usize,
         #[arg(long, default_value_t = 40)]
+        train_steps: usize,
+    },
+    /// The vision-language planner: answer latency (greedy, beam) and training samples/s.
+    Planner {
+        #[arg(long, default_value = "cpu")]
+        preset: String,
+        #[arg(long, default_value_t = 20)]
+        reps: usize,
+        #[arg(long, default_value_t = 20)]
         train_steps: usize,
     },
     /// Corpus import, label save latency and export times on a folder of images.
@@ -434,14 +503,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{} (merged from {} reports)", jobs::eval::summary(&r), reports.len());
             }
         }
-        Job::Eval { what: None, scenario, checkpoint, planner, episodes, seed, plan, shard, threads, sampler, inference_steps, out } => {
+        Job::Eval { what: None, scenario, checkpoint, planner, planner_checkpoint, episodes, seed, plan, shard, threads, sampler, inference_steps, out } => {
             let checkpoint = checkpoint
                 .or_else(|| jobs::eval::default_checkpoint(&scenario))
                 .ok_or_else(|| anyhow::anyhow!("eval needs --checkpoint RUN (no default model ships for '{scenario}')"))?;
             let shard = jobs::eval::parse_shard(&shard)?;
             let checkpoint = jobs::eval::checkpoint_dir(checkpoint);
             let sampler = sampler.map(|s| (s, inference_steps));
-            let job = jobs::eval::EvalJob { scenario, checkpoint, episodes, seed, threads, plan, shard, sampler, out, planner };
+            let job = jobs::eval::EvalJob { scenario, checkpoint, episodes, seed, threads, plan, shard, sampler, out, planner, planner_checkpoint };
             run_spec(JobSpec::Eval(job), cli.json, progress.as_ref())?;
         }
         Job::Corpus { what: CorpusWhat::Import { corpus, actor, paths } } => {
@@ -451,9 +520,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let format = format.parse().map_err(anyhow::Error::msg)?;
             run_spec(JobSpec::CorpusExport(jobs::corpus::ExportJob { corpus, format, out, seed, include_submitted }), cli.json, progress.as_ref())?;
         }
-        Job::Corpus { what: CorpusWhat::Render { n, out, scenarios, size, camera, seed, threads } } => {
-            let scenarios = if scenarios.is_empty() { dexdiff_sim::scenarios::names().into_iter().map(String::from).collect() } else { scenarios };
-            run_spec(JobSpec::CorpusRender(jobs::corpus::RenderJob { out, n, scenarios, size, camera, seed, threads }), cli.json, progress.as_ref())?;
+        Job::Corpus { what: CorpusWhat::Render { n, out, scenarios, size, camera, seed, threads, layouts } } => {
+            let scenarios = match (scenarios.is_empty(), layouts.is_some()) {
+                (true, true) => vec!["basic".to_string()],
+                (true, false) => dexdiff_sim::scenarios::names().into_iter().map(String::from).collect(),
+                _ => scenarios,
+            };
+            run_spec(JobSpec::CorpusRender(jobs::corpus::RenderJob { out, n, scenarios, size, camera, seed, threads, layouts }), cli.json, progress.as_ref())?;
         }
         Job::Corpus { what: CorpusWhat::Stats { corpus } } => {
             let s = jobs::corpus::stats(&corpus)?;
@@ -463,26 +536,43 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 jobs::corpus::print_stats(&s);
             }
         }
-        Job::Plan { image, scenario, camera, prompt, planner } => {
-            if planner != "heuristic" {
-                anyhow::bail!("planner '{planner}' is not available: this build has the heuristic planner (the vision-language planner is not built yet)");
+        Job::Plan { image, scenario, camera, prompt, planner, checkpoint, beam } => {
+            let mut p = jobs::planner::ImagePlanner::load(&planner, checkpoint.as_deref())?;
+            if let jobs::planner::ImagePlanner::Vlm { decoding, .. } = &mut p {
+                *decoding = if beam > 1 { dexdiff_planner::vlm::Decoding::Beam(beam) } else { dexdiff_planner::vlm::Decoding::Greedy };
             }
-            let (p, ms) = jobs::planner::plan_image(&image, &scenario, &camera, &prompt)?;
+            let spec = dexdiff_sim::scenarios::load(&scenario)?;
+            let object = dexdiff_planner::heuristic::object_of_prompt(&prompt).ok_or_else(|| anyhow::anyhow!("the prompt '{prompt}' names no object (ask 'How to grasp the book?')"))?;
+            let img = image::open(&image).map_err(|e| anyhow::anyhow!("{}: {e}", image.display()))?.to_rgb8();
+            let out = p.plan(&spec, &camera, img.width() as usize, img.height() as usize, img.as_raw(), &object)?;
             if cli.json {
-                println!("{}", serde_json::to_string(&serde_json::json!({"plan": p, "ms": ms}))?);
+                println!("{}", serde_json::to_string(&serde_json::json!({"planner": p.name(), "answer": out}))?);
             } else {
-                println!("{} → {} ({:.1} ms)", prompt, p.sentence, ms);
-                println!("  tuple: {}", p.plan.map(|t| t.to_string()).unwrap_or_else(|| "none".into()));
-                for r in &p.readings {
-                    println!("  {:>5}: {}", r.direction.to_string(), r.structure.map(|s| format!("{s} at {:.3} m", r.distance.unwrap_or(0.0))).unwrap_or_else(|| "nothing within reach".into()));
+                println!("{} [{}] → {} ({:.1} ms)", prompt, p.name(), out.sentence, out.ms);
+                println!("  tuple: {}", out.plan.map(|t| t.to_string()).unwrap_or_else(|| "none".into()));
+                if let Some(r) = out.rejected {
+                    println!("  the parser rejected the sentence: {r}");
+                }
+                if p.name() == "heuristic" {
+                    let (h, _) = jobs::planner::plan_image(&image, &scenario, &camera, &prompt)?;
+                    for r in &h.readings {
+                        println!("  {:>5}: {}", r.direction.to_string(), r.structure.map(|s| format!("{s} at {:.3} m", r.distance.unwrap_or(0.0))).unwrap_or_else(|| "nothing within reach".into()));
+                    }
                 }
             }
         }
-        Job::EvalPlanner { corpus, planner, limit, out } => {
-            run_spec(JobSpec::EvalPlanner(jobs::planner::EvalPlannerJob { corpus, planner, limit, out }), cli.json, progress.as_ref())?;
+        Job::TrainPlanner { corpus, out, preset, steps, seed } => {
+            run_spec(JobSpec::TrainPlanner(jobs::planner::TrainPlannerJob { corpus, out, preset, steps, seed }), cli.json, progress.as_ref())?;
         }
-        Job::Dispatch { scenario, seed, planner, checkpoint, operator, approve, audit, ur5e } => {
-            let job = jobs::dispatch::DispatchJob { scenario, seed, planner, checkpoint, operator, approve, audit: audit.clone(), ur5e };
+        Job::FinetunePlanner { corpus, base, out, rank, alpha, steps, batch_size, lr, seed } => {
+            let options = dexdiff_planner::vlm::FinetuneOptions { lora: dexdiff_planner::vlm::LoraConfig { rank, alpha }, steps, batch_size, lr, seed, val_images: 200 };
+            run_spec(JobSpec::FinetunePlanner(jobs::planner::FinetunePlannerJob { corpus, base, out, options }), cli.json, progress.as_ref())?;
+        }
+        Job::EvalPlanner { corpus, planner, checkpoint, split, limit, out } => {
+            run_spec(JobSpec::EvalPlanner(jobs::planner::EvalPlannerJob { corpus, planner, checkpoint, split, limit, out }), cli.json, progress.as_ref())?;
+        }
+        Job::Dispatch { scenario, seed, planner, planner_checkpoint, checkpoint, operator, approve, audit, ur5e } => {
+            let job = jobs::dispatch::DispatchJob { scenario, seed, planner, planner_checkpoint, checkpoint, operator, approve, audit: audit.clone(), ur5e };
             let r = jobs::dispatch::run(&job)?;
             let log = studio::dispatch::AuditLog::open(&audit)?;
             let trail = log.entries(Some(&r.flow))?;
@@ -525,6 +615,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string(&b)?);
             } else {
                 jobs::bench::print_policy(&b);
+            }
+        }
+        Job::Bench { what: BenchWhat::Planner { preset, reps, train_steps } } => {
+            let b = jobs::bench::planner(&preset, reps, train_steps)?;
+            if cli.json {
+                println!("{}", serde_json::to_string(&b)?);
+            } else {
+                jobs::bench::print_planner(&b);
             }
         }
         Job::Bench { what: BenchWhat::Corpus { images, work } } => {

@@ -36,6 +36,13 @@ fn shards_merge_into_the_unsharded_report_and_the_heuristic_plans_each_episode()
     let o = Command::new(env!("CARGO_BIN_EXE_studio")).args(["--headless", "eval", "merge", &p("s0.json"), &p("s0.json")]).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("in two shards"));
     assert!(Path::new(&p("whole.config.json")).exists(), "the config is written beside the report");
+    // The vision-language planner that ships plans each episode from its start image too.
+    let vlm = studio(&[&base[..], &["--planner", "vlm", "--episodes", "2"]].concat());
+    assert_eq!(vlm["planner"], "vlm");
+    for e in vlm["episodes"].as_array().unwrap() {
+        let plan = e["plan"].as_str().unwrap();
+        assert!(plan == "none" || plan.parse::<dexdiff_core::PlanTuple>().is_ok(), "{plan}");
+    }
 }
 
 #[test]

@@ -31,6 +31,10 @@ fn app<'h>(h: &'h Harness<'_, App>) -> &'h StudioApp {
     h.state().as_ref().expect("the app starts on the first frame")
 }
 
+fn app_mut<'h>(h: &'h mut Harness<'_, App>) -> &'h mut StudioApp {
+    h.state_mut().as_mut().expect("the app starts on the first frame")
+}
+
 /// Steps frames until `cond` holds (the work happens on worker threads).
 fn wait_for(h: &mut Harness<'_, App>, what: &str, secs: u64, cond: impl Fn(&StudioApp) -> bool) {
     let t0 = Instant::now();
@@ -500,6 +504,8 @@ fn the_jobs_form_builds_every_job_the_command_line_runs() {
         (JobKind::CorpusRender, "corpus render"),
         (JobKind::CorpusExport, "corpus export"),
         (JobKind::EvalPlanner, "eval-planner"),
+        (JobKind::TrainPlanner, "train-planner"),
+        (JobKind::FinetunePlanner, "finetune-planner"),
     ] {
         f.kind = k;
         let spec = f.spec().unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -518,38 +524,71 @@ fn the_jobs_form_builds_every_job_the_command_line_runs() {
 fn the_plans_panel_runs_both_planners_and_opens_a_disagreement() {
     let dir = std::env::temp_dir().join(format!("dexdiff-plans-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let job = studio::jobs::corpus::RenderJob { out: dir.clone(), n: 16, scenarios: vec!["basic".into()], size: 224, camera: "front".into(), seed: 0, threads: 2 };
+    // Randomized layouts: object kinds, edges and walls on any side, each with its oracle label.
+    let job = studio::jobs::corpus::RenderJob {
+        out: dir.clone(),
+        n: 16,
+        scenarios: vec!["basic".into()],
+        size: 224,
+        camera: "front".into(),
+        seed: 0,
+        threads: 2,
+        layouts: Some(dexdiff_sim::layouts::LayoutStyle::Lab),
+    };
     studio::jobs::corpus::render(&job, &studio::jobs::Silent).unwrap();
+    // Image 1 with a plan (a "nothing in reach" label has no tuple to click).
+    let corpus = dexdiff_annotate::Corpus::open(&dir).unwrap();
+    let (first_id, label) = (1..=16)
+        .find_map(|id| corpus.current_label(id).unwrap().and_then(|a| a.label.tuple()).map(|t| (id, t)))
+        .expect("some layout has a plan");
     let mut st = StudioState::default();
     st.panel = Panel::Plans;
     st.plans.corpus = dir.display().to_string();
+    st.plans.prompt = dexdiff_planner::prompt(&label.object);
     let mut h = harness(st);
     h.run_steps(2);
-    h.get_by_label("Open").click();
+    let settings = app(&h).state.plans.clone();
+    app_mut(&mut h).plans.open_corpus_image(&settings, first_id).unwrap();
     h.run_steps(3);
     assert!(app(&h).plans.image.is_some(), "{:?}", app(&h).plans.message);
-    assert!(h.query_by_label_contains("label: right<book, edge>").is_some());
+    assert!(h.query_by_label_contains(&format!("label: {label}")).is_some());
     h.get_by_label("Run planners").click();
     wait_for(&mut h, "the planners", 30, |a| a.plans.answers.lock().unwrap().len() == 2 && !*a.plans.running.lock().unwrap());
     h.run_steps(2);
-    // Both planners answer: the heuristic with a sentence and its parsed tuple, the VLM with why it cannot.
+    // Both planners answer with a sentence and its parsed tuple (or the reason there is none).
     let answers = app(&h).plans.answers.lock().unwrap().clone();
-    let heur = answers.iter().find(|a| a.planner == "heuristic").unwrap();
-    assert!(heur.sentence.starts_with("Push the book"), "{}", heur.sentence);
-    let t = heur.tuple.clone().unwrap().unwrap();
+    for a in &answers {
+        assert!(!a.sentence.is_empty(), "{}: {:?}", a.planner, a.tuple);
+        assert!(h.query_by_label(&a.sentence).is_some(), "{}'s sentence is shown", a.planner);
+    }
+    let vlm = answers.iter().find(|a| a.planner == "vlm").unwrap();
+    assert!(vlm.tuple.is_ok(), "the shipped VLM's answer parses: {:?}", vlm.tuple);
+    let t = answers.iter().find_map(|a| a.tuple.clone().ok().flatten()).expect("a planner proposes a plan");
     assert!(h.query_by_label(&t.to_string()).is_some(), "the tuple is shown");
-    assert!(h.query_by_label_contains("not built yet").is_some(), "the VLM's absence is said, not hidden");
     // Clicking the tuple shows its goal pose and the return-to-go it implies.
     h.get_by_label(&t.to_string()).click();
     h.run_steps(3);
     assert!(app(&h).plans.preview_rtg.as_ref().is_some_and(|r| !r.is_empty()), "{:?}", app(&h).plans.message);
-    // The batch over the corpus, run as a job; the disagreements open one by one.
+    // The batches over the corpus, run as jobs; the disagreements open one by one.
+    h.get_by_label("Run the vlm planner over the corpus").click();
+    wait_for(&mut h, "the VLM batch", 60, |a| a.plans.batches.contains_key("vlm") && a.plans.batch_job.is_none());
     h.get_by_label("Run the heuristic planner over the corpus").click();
-    wait_for(&mut h, "the batch", 60, |a| a.plans.batch.is_some());
-    let report = app(&h).plans.batch.clone().unwrap();
+    wait_for(&mut h, "the heuristic batch", 60, |a| a.plans.batches.contains_key("heuristic") && a.plans.batch_job.is_none());
+    let report = app(&h).plans.batches["heuristic"].clone();
     assert_eq!(report.images, 16);
+    assert_eq!(app(&h).plans.batches["vlm"].images, 16);
+    // VLM against the heuristic: the table lists the images where the two differ.
+    let vlm_report = app(&h).plans.batches["vlm"].clone();
+    let differ = vlm_report.records.iter().zip(&report.records).filter(|(a, b)| a.predicted != b.predicted).count();
+    app_mut(&mut h).plans.batch_planner = "vlm".into();
+    h.get_by_label("against the other planner (not the labels)").click();
+    h.run_steps(3);
+    assert!(h.query_by_label(&format!("{differ} disagreements")).is_some(), "VLM vs heuristic: {differ} images differ");
+    h.get_by_label("against the other planner (not the labels)").click();
+    app_mut(&mut h).plans.batch_planner = "heuristic".into();
+    h.run_steps(3);
     let disagreements: Vec<_> = report.records.iter().filter(|r| r.reference != r.predicted).collect();
-    // In basic the heuristic often prefers the nearer wall to the designed edge plan.
+    // The heuristic picks the closest structure; the oracle prefers an edge in reach to a wall.
     assert!(!disagreements.is_empty(), "these seeds have disagreements");
     {
         let first = disagreements[0];

@@ -53,3 +53,39 @@ fn spec_plan(scene: &str) -> &'static str {
         _ => "front<book, wall>",
     }
 }
+
+/// Renders `n` randomized layouts of `style` (seeds never used for the shipped planner's
+/// corpora) and scores a planner on them.
+fn score_on_fresh_layouts(style: dexdiff_sim::layouts::LayoutStyle, n: usize, planners: &[(&str, Option<std::path::PathBuf>)]) -> Vec<f64> {
+    use studio::jobs::planner::{eval_planner, EvalPlannerJob};
+    let dir = std::env::temp_dir().join(format!("dexdiff-layouts-{style:?}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let job = studio::jobs::corpus::RenderJob { out: dir.clone(), n, scenarios: vec!["basic".into()], size: 224, camera: "front".into(), seed: 97, threads: 2, layouts: Some(style) };
+    studio::jobs::corpus::render(&job, &studio::jobs::Silent).unwrap();
+    let scores = planners
+        .iter()
+        .map(|(p, ck)| {
+            let job = EvalPlannerJob { corpus: dir.clone(), planner: p.to_string(), checkpoint: ck.clone(), split: None, limit: 0, out: None };
+            let r = eval_planner(&job, &studio::jobs::Silent).unwrap();
+            assert_eq!(r.images, n);
+            eprintln!("{p} {ck:?}: tuple {:.3} structure {:.3} direction {:.3}", r.tuple_accuracy, r.structure_accuracy, r.direction_accuracy);
+            r.tuple_accuracy
+        })
+        .collect();
+    let _ = std::fs::remove_dir_all(&dir);
+    scores
+}
+
+#[test]
+fn the_shipped_vision_language_planner_beats_the_heuristic_on_unseen_layouts() {
+    assert!(studio::jobs::planner::default_vlm_checkpoint().is_some(), "assets/models/planner ships");
+    let s = score_on_fresh_layouts(dexdiff_sim::layouts::LayoutStyle::Lab, 60, &[("vlm", None), ("heuristic", None)]);
+    assert!(s[0] >= 0.7 && s[0] > s[1] + 0.1, "vlm {:.3} vs heuristic {:.3}", s[0], s[1]);
+}
+
+#[test]
+fn the_lora_adapter_fits_the_unseen_shelf_structures_the_base_misreads() {
+    let shelf = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/planner-shelf");
+    let s = score_on_fresh_layouts(dexdiff_sim::layouts::LayoutStyle::Shelf, 60, &[("vlm", None), ("vlm", Some(shelf))]);
+    assert!(s[1] > s[0] + 0.1, "adapted {:.3} vs base {:.3}", s[1], s[0]);
+}

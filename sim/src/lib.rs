@@ -7,6 +7,7 @@ pub mod env;
 pub mod error;
 pub mod expert;
 pub mod ik;
+pub mod layouts;
 pub mod osc;
 pub mod raw;
 pub mod render;

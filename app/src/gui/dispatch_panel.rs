@@ -112,7 +112,7 @@ impl DispatchPanel {
 
     /// The planner proposes a plan for the scene's start state.
     pub fn propose(&mut self, settings: &DispatchSettings) {
-        let r = crate::jobs::dispatch::propose_plan(&settings.scenario, settings.seed, &settings.planner)
+        let r = crate::jobs::dispatch::propose_plan(&settings.scenario, settings.seed, &settings.planner, None)
             .and_then(|(plan, sentence)| self.push(settings, plan, sentence, &format!("planner:{}", settings.planner)));
         self.message = Some(match r {
             Ok(()) => (true, "proposed".into()),

@@ -19,10 +19,23 @@ pub enum JobKind {
     CorpusRender,
     CorpusExport,
     EvalPlanner,
+    TrainPlanner,
+    FinetunePlanner,
 }
 
 impl JobKind {
-    pub const ALL: [JobKind; 8] = [JobKind::Sim, JobKind::Expert, JobKind::Collect, JobKind::Train, JobKind::Eval, JobKind::CorpusRender, JobKind::CorpusExport, JobKind::EvalPlanner];
+    pub const ALL: [JobKind; 10] = [
+        JobKind::Sim,
+        JobKind::Expert,
+        JobKind::Collect,
+        JobKind::Train,
+        JobKind::Eval,
+        JobKind::CorpusRender,
+        JobKind::CorpusExport,
+        JobKind::EvalPlanner,
+        JobKind::TrainPlanner,
+        JobKind::FinetunePlanner,
+    ];
     pub fn label(self) -> &'static str {
         match self {
             JobKind::Sim => "sim",
@@ -33,6 +46,8 @@ impl JobKind {
             JobKind::CorpusRender => "corpus render",
             JobKind::CorpusExport => "corpus export",
             JobKind::EvalPlanner => "eval-planner",
+            JobKind::TrainPlanner => "train-planner",
+            JobKind::FinetunePlanner => "finetune-planner",
         }
     }
 }
@@ -61,6 +76,12 @@ pub struct JobForm {
     pub rrd: String,
     pub corpus: String,
     pub export_format: dexdiff_annotate::export::ExportFormat,
+    /// Who plans: eval's oracle/heuristic/vlm, eval-planner's heuristic/vlm.
+    pub planner: String,
+    /// A vision-language planner checkpoint (eval, eval-planner; finetune-planner's base). Empty: the shipped one.
+    pub planner_checkpoint: String,
+    /// corpus render: randomized layouts instead of the built-in scenes.
+    pub layouts: bool,
 }
 
 impl Default for JobForm {
@@ -86,8 +107,22 @@ impl Default for JobForm {
             rrd: String::new(),
             corpus: "corpus/sim".into(),
             export_format: dexdiff_annotate::export::ExportFormat::Jsonl,
+            planner: "oracle".into(),
+            planner_checkpoint: String::new(),
+            layouts: true,
         }
     }
+}
+
+/// A row choosing the planner (and, for the VLM, its checkpoint field is the form's).
+fn planner_choice(ui: &mut egui::Ui, planner: &mut String, choices: &[&str]) {
+    ui.label("Planner");
+    ui.horizontal(|ui| {
+        for c in choices {
+            ui.selectable_value(planner, c.to_string(), *c);
+        }
+    });
+    ui.end_row();
 }
 
 fn opt(s: &str) -> Option<String> {
@@ -154,16 +189,18 @@ impl JobForm {
                 shard: (0, 1),
                 sampler: None,
                 out: opt(&self.eval_out).map(PathBuf::from),
-                planner: "oracle".into(),
+                planner: self.planner.clone(),
+                planner_checkpoint: opt(&self.planner_checkpoint).map(PathBuf::from),
             }),
             JobKind::CorpusRender => JobSpec::CorpusRender(crate::jobs::corpus::RenderJob {
                 out: need(&self.corpus, "the corpus folder")?,
                 n: self.episodes,
-                scenarios: dexdiff_sim::scenarios::names().into_iter().map(String::from).collect(),
+                scenarios: if self.layouts { vec!["basic".into()] } else { dexdiff_sim::scenarios::names().into_iter().map(String::from).collect() },
                 size: 224,
                 camera: "front".into(),
                 seed: self.seed,
                 threads: self.threads,
+                layouts: self.layouts.then_some(dexdiff_sim::layouts::LayoutStyle::Lab),
             }),
             JobKind::CorpusExport => JobSpec::CorpusExport(crate::jobs::corpus::ExportJob {
                 corpus: need(&self.corpus, "the corpus folder")?,
@@ -174,9 +211,28 @@ impl JobForm {
             }),
             JobKind::EvalPlanner => JobSpec::EvalPlanner(crate::jobs::planner::EvalPlannerJob {
                 corpus: need(&self.corpus, "the corpus folder")?,
-                planner: "heuristic".into(),
+                planner: if self.planner == "vlm" { "vlm".into() } else { "heuristic".into() },
+                checkpoint: opt(&self.planner_checkpoint).map(PathBuf::from),
+                split: None,
                 limit: 0,
                 out: opt(&self.eval_out).map(PathBuf::from),
+            }),
+            JobKind::TrainPlanner => JobSpec::TrainPlanner(crate::jobs::planner::TrainPlannerJob {
+                corpus: need(&self.corpus, "the corpus folder")?,
+                out: need(&self.out, "the run folder")?,
+                preset: if ["tiny", "cpu", "gpu"].contains(&self.preset.as_str()) { self.preset.clone() } else { "cpu".into() },
+                steps: opt(&self.steps).map(|s| s.parse().map_err(|_| format!("steps '{s}' is not a number"))).transpose()?,
+                seed: self.seed,
+            }),
+            JobKind::FinetunePlanner => JobSpec::FinetunePlanner(crate::jobs::planner::FinetunePlannerJob {
+                corpus: need(&self.corpus, "the corpus folder")?,
+                base: opt(&self.planner_checkpoint).map(PathBuf::from),
+                out: need(&self.out, "the run folder")?,
+                options: dexdiff_planner::vlm::FinetuneOptions {
+                    steps: opt(&self.steps).map(|s| s.parse().map_err(|_| format!("steps '{s}' is not a number"))).transpose()?.unwrap_or(600),
+                    seed: self.seed,
+                    ..Default::default()
+                },
             }),
         })
     }
@@ -190,7 +246,7 @@ impl JobForm {
                 }
             });
             ui.end_row();
-            if matches!(self.kind, JobKind::CorpusRender | JobKind::CorpusExport | JobKind::EvalPlanner) {
+            if matches!(self.kind, JobKind::CorpusRender | JobKind::CorpusExport | JobKind::EvalPlanner | JobKind::TrainPlanner | JobKind::FinetunePlanner) {
                 let label = ui.label("Corpus").id;
                 ui.text_edit_singleline(&mut self.corpus).labelled_by(label);
                 ui.end_row();
@@ -198,6 +254,33 @@ impl JobForm {
                     JobKind::CorpusRender => {
                         let label = ui.label("Images").id;
                         ui.add(egui::DragValue::new(&mut self.episodes).range(1..=100_000)).labelled_by(label);
+                        ui.end_row();
+                        ui.label("Layouts");
+                        ui.checkbox(&mut self.layouts, "randomized layouts (else episodes of the four scenes)");
+                        ui.end_row();
+                    }
+                    JobKind::TrainPlanner | JobKind::FinetunePlanner => {
+                        let label = ui.label("Run folder").id;
+                        ui.text_edit_singleline(&mut self.out).labelled_by(label);
+                        ui.end_row();
+                        if self.kind == JobKind::TrainPlanner {
+                            let label = ui.label("Preset").id;
+                            egui::ComboBox::from_id_salt("job-planner-preset")
+                                .selected_text(&self.preset)
+                                .show_ui(ui, |ui| {
+                                    for p in ["cpu", "tiny", "gpu"] {
+                                        ui.selectable_value(&mut self.preset, p.to_string(), p);
+                                    }
+                                })
+                                .response
+                                .labelled_by(label);
+                        } else {
+                            let label = ui.label("Base planner").id;
+                            ui.add(egui::TextEdit::singleline(&mut self.planner_checkpoint).hint_text("the shipped planner")).labelled_by(label);
+                        }
+                        ui.end_row();
+                        let label = ui.label("Steps").id;
+                        ui.add(egui::TextEdit::singleline(&mut self.steps).hint_text("preset's")).labelled_by(label);
                         ui.end_row();
                     }
                     JobKind::CorpusExport => {
@@ -221,6 +304,7 @@ impl JobForm {
                         ui.end_row();
                     }
                     _ => {
+                        planner_choice(ui, &mut self.planner, &["heuristic", "vlm"]);
                         let label = ui.label("Report JSON").id;
                         ui.add(egui::TextEdit::singleline(&mut self.eval_out).hint_text("optional")).labelled_by(label);
                         ui.end_row();
@@ -275,7 +359,7 @@ impl JobForm {
                     ui.add(egui::DragValue::new(&mut self.threads).range(1..=64)).labelled_by(label);
                     ui.end_row();
                 }
-                JobKind::Train | JobKind::CorpusExport | JobKind::EvalPlanner => {}
+                JobKind::Train | JobKind::CorpusExport | JobKind::EvalPlanner | JobKind::TrainPlanner | JobKind::FinetunePlanner => {}
                 JobKind::CorpusRender => {
                     let label = ui.label("Threads").id;
                     ui.add(egui::DragValue::new(&mut self.threads).range(1..=64)).labelled_by(label);
@@ -344,6 +428,7 @@ impl JobForm {
                     let label = ui.label("Report JSON").id;
                     ui.add(egui::TextEdit::singleline(&mut self.eval_out).hint_text("optional, e.g. results/eval.json")).labelled_by(label);
                     ui.end_row();
+                    planner_choice(ui, &mut self.planner, &["oracle", "heuristic", "vlm"]);
                 }
                 _ => {}
             }

@@ -68,7 +68,8 @@ pub enum Command {
     /// Show this rollout in the Rollout panel and play it (a dispatch preview's replay).
     ReplayInRollout(rollout::RolloutRequest),
     /// Run the heuristic planner over the Plans panel's corpus (the eval-planner job).
-    StartPlannerBatch,
+    /// Run this planner ("vlm" or "heuristic") over the Plans panel's corpus, as a job.
+    StartPlannerBatch(String),
     /// Open this corpus image in the Annotate panel for review.
     ReviewInAnnotate(PathBuf, i64),
 }
@@ -303,10 +304,12 @@ impl StudioApp {
             }
             Command::ToggleHelp => self.help_open = !self.help_open,
             Command::OpenCorpus => self.annotate.open(&self.state.annotate, &self.ctx),
-            Command::StartPlannerBatch => {
-                let spec = JobSpec::EvalPlanner(crate::jobs::planner::EvalPlannerJob { corpus: self.state.plans.corpus.clone().into(), planner: "heuristic".into(), limit: 0, out: None });
+            Command::StartPlannerBatch(planner) => {
+                let ck = self.state.plans.vlm_checkpoint.trim();
+                let checkpoint = (!ck.is_empty()).then(|| PathBuf::from(ck));
+                let spec = JobSpec::EvalPlanner(crate::jobs::planner::EvalPlannerJob { corpus: self.state.plans.corpus.clone().into(), planner: planner.clone(), checkpoint, split: None, limit: 0, out: None });
                 let c = self.ctx.clone();
-                self.plans.batch_job = Some(self.runner.start(spec, move || c.request_repaint()));
+                self.plans.batch_job = Some((self.runner.start(spec, move || c.request_repaint()), planner));
             }
             Command::ReviewInAnnotate(corpus, id) => {
                 self.state.annotate.corpus = corpus.display().to_string();
@@ -442,13 +445,13 @@ pub fn run(opts: GuiOptions) -> anyhow::Result<()> {
             let plans_bench = opts.bench_frames.is_some() && app.state.panel == Panel::Plans;
             if let (Some(c), Panel::Plans) = (&opts.corpus, app.state.panel) {
                 // The Plans panel on the corpus's first image, both planners run; a benchmark
-                // also plans the whole corpus in the background.
+                // also plans the whole corpus in the background (with the VLM when one ships).
                 app.state.plans.corpus = c.display().to_string();
                 if app.plans.open_corpus_image(&app.state.plans, 1).is_ok() {
                     app.plans.run_planners(&app.state.plans, &cc.egui_ctx);
                 }
                 if opts.bench_frames.is_some() {
-                    app.apply(Command::StartPlannerBatch);
+                    app.apply(Command::StartPlannerBatch(if crate::jobs::planner::default_vlm_checkpoint().is_some() { "vlm".into() } else { "heuristic".into() }));
                 }
             }
             if opts.corpus.is_some() && app.state.panel != Panel::Plans {

@@ -25,11 +25,13 @@ pub struct PlansSettings {
     pub file_scene: String,
     /// A policy run for the return-to-go preview (empty: the scripted expert).
     pub checkpoint: String,
+    /// The vision-language planner's checkpoint (empty: the one that ships).
+    pub vlm_checkpoint: String,
 }
 
 impl Default for PlansSettings {
     fn default() -> Self {
-        Self { corpus: "corpus/sim".into(), prompt: "How to grasp the book?".into(), dataset: "data/basic".into(), file: String::new(), file_scene: "basic".into(), checkpoint: String::new() }
+        Self { corpus: "corpus/sim".into(), prompt: "How to grasp the book?".into(), dataset: "data/basic".into(), file: String::new(), file_scene: "basic".into(), checkpoint: String::new(), vlm_checkpoint: String::new() }
     }
 }
 
@@ -48,6 +50,9 @@ pub struct PlannerAnswer {
 pub struct PlanImage {
     pub path: PathBuf,
     pub scene: Option<String>,
+    /// The scene's full spec (camera, table) when known: a built-in scene's, or a randomized
+    /// layout's own from its corpus record.
+    pub spec: Option<Arc<dexdiff_core::ScenarioSpec>>,
     pub seed: Option<u64>,
     pub label: Option<String>,
     pub corpus_id: Option<i64>,
@@ -68,8 +73,12 @@ pub struct PlansPanel {
     pub target_return: Option<f64>,
     /// The target return the previewed policy checkpoint was given.
     pub policy_target: Option<f64>,
-    pub batch: Option<EvalPlannerReport>,
-    pub batch_job: Option<usize>,
+    /// The latest batch report of each planner, and which one the table shows.
+    pub batches: std::collections::BTreeMap<String, EvalPlannerReport>,
+    pub batch_planner: String,
+    /// Compare the shown planner with the other planner's batch instead of with the labels.
+    pub versus_other: bool,
+    pub batch_job: Option<(usize, String)>,
     pub sort_by: usize,
     texture: Option<(PathBuf, egui::TextureHandle)>,
 }
@@ -87,9 +96,11 @@ impl PlansPanel {
         let scene: serde_json::Value = serde_json::from_str(row.scene.as_deref().unwrap_or("{}")).unwrap_or_default();
         let label = c.current_label(id).map_err(|e| e.to_string())?.and_then(|a| a.label.tuple()).map(|t| t.to_string());
         let path = c.image_path(&row);
+        let spec = crate::jobs::planner::spec_of_record(&scene, &mut Default::default()).ok().map(Arc::new);
         self.image = Some(PlanImage {
             rgb: load_rgb(&path)?,
             path,
+            spec,
             scene: scene["scene"].as_str().map(String::from),
             seed: scene["seed"].as_u64(),
             label,
@@ -112,6 +123,7 @@ impl PlansPanel {
             return Err("switch the Rollout viewport to the front camera first".into());
         }
         self.image = Some(PlanImage {
+            spec: Some(Arc::new(spec)),
             path: PathBuf::from(format!("rollout:{}:{}:step{}", snap.scenario, req.seed, snap.step)),
             scene: Some(snap.scenario.clone()),
             seed: (snap.step == 0).then_some(req.seed),
@@ -126,7 +138,8 @@ impl PlansPanel {
 
     pub fn open_file(&mut self, settings: &PlansSettings) -> Result<(), String> {
         let path = PathBuf::from(&settings.file);
-        self.image = Some(PlanImage { rgb: load_rgb(&path)?, path, scene: Some(settings.file_scene.clone()), seed: None, label: None, corpus_id: None });
+        let spec = dexdiff_sim::scenarios::load(&settings.file_scene).ok().map(Arc::new);
+        self.image = Some(PlanImage { rgb: load_rgb(&path)?, path, spec, scene: Some(settings.file_scene.clone()), seed: None, label: None, corpus_id: None });
         self.answers.lock().unwrap().clear();
         self.overlay = None;
         Ok(())
@@ -136,21 +149,40 @@ impl PlansPanel {
     pub fn run_planners(&mut self, settings: &PlansSettings, ctx: &egui::Context) {
         let Some(img) = self.image.clone() else { return };
         let (answers, running, prompt, ctx) = (self.answers.clone(), self.running.clone(), settings.prompt.clone(), ctx.clone());
+        let vlm_checkpoint = (!settings.vlm_checkpoint.trim().is_empty()).then(|| PathBuf::from(settings.vlm_checkpoint.trim()));
         *running.lock().unwrap() = true;
         answers.lock().unwrap().clear();
         std::thread::spawn(move || {
-            let t0 = std::time::Instant::now();
-            let heuristic = match &img.scene {
-                None => PlannerAnswer { planner: "heuristic".into(), sentence: String::new(), tuple: Err("the heuristic planner needs the scene's camera (pick the scene)".into()), ms: 0.0 },
-                Some(scene) => match crate::jobs::planner::plan_rgb(img.rgb.0, img.rgb.1, &img.rgb.2, scene, "front", &prompt) {
-                    Ok((p, ms)) => {
-                        let tuple = dexdiff_planner::parse(&p.sentence).map(|x| x.tuple().cloned()).map_err(|e| e.to_string());
-                        PlannerAnswer { planner: "heuristic".into(), sentence: p.sentence, tuple, ms }
-                    }
-                    Err(e) => PlannerAnswer { planner: "heuristic".into(), sentence: String::new(), tuple: Err(format!("{e:#}")), ms: t0.elapsed().as_secs_f64() * 1e3 },
-                },
+            use crate::jobs::planner::ImagePlanner;
+            let object = dexdiff_planner::heuristic::object_of_prompt(&prompt);
+            let answer = |name: &str, needs_spec: bool| -> PlannerAnswer {
+                let t0 = std::time::Instant::now();
+                let failed = |e: String| PlannerAnswer { planner: name.into(), sentence: String::new(), tuple: Err(e), ms: t0.elapsed().as_secs_f64() * 1e3 };
+                let Some(object) = &object else { return failed(format!("the prompt '{prompt}' names no object (ask 'How to grasp the book?')")) };
+                // The heuristic measures through the scene's camera; the VLM needs only the image.
+                let spec = match (&img.spec, needs_spec) {
+                    (Some(s), _) => s.clone(),
+                    (None, true) => return failed("the heuristic planner needs the scene's camera (pick the scene)".into()),
+                    (None, false) => Arc::new(dexdiff_sim::scenarios::load("basic").expect("the built-in scene")),
+                };
+                let planner = match ImagePlanner::load(name, vlm_checkpoint.as_deref()) {
+                    Ok(p) => p,
+                    Err(e) => return failed(format!("{e:#}")),
+                };
+                match planner.plan(&spec, "front", img.rgb.0, img.rgb.1, &img.rgb.2, object) {
+                    Ok(o) => PlannerAnswer {
+                        planner: name.into(),
+                        tuple: match o.rejected {
+                            Some(r) => Err(format!("rejected by the parser: {r}")),
+                            None => Ok(o.plan),
+                        },
+                        sentence: o.sentence,
+                        ms: o.ms,
+                    },
+                    Err(e) => failed(format!("{e:#}")),
+                }
             };
-            let vlm = PlannerAnswer { planner: "vlm".into(), sentence: String::new(), tuple: Err("the vision-language planner is not built yet".into()), ms: 0.0 };
+            let (vlm, heuristic) = (answer("vlm", false), answer("heuristic", true));
             *answers.lock().unwrap() = vec![vlm, heuristic];
             *running.lock().unwrap() = false;
             ctx.request_repaint();
@@ -219,9 +251,12 @@ impl PlansPanel {
 
     pub fn ui(&mut self, ui: &mut egui::Ui, settings: &mut PlansSettings, runner: &super::job_runner::JobRunner, snap: &super::rollout::RolloutSnapshot, cmds: &mut Vec<Command>) {
         // The batch job's report, once it is done.
-        if let Some(id) = self.batch_job {
+        if let Some((id, planner)) = self.batch_job.clone() {
             if let Some(out) = runner.get(id).and_then(|j| j.output()) {
-                self.batch = serde_json::from_value(out.report).ok();
+                if let Ok(r) = serde_json::from_value(out.report) {
+                    self.batches.insert(planner.clone(), r);
+                    self.batch_planner = planner;
+                }
                 self.batch_job = None;
             }
         }
@@ -265,6 +300,8 @@ impl PlansPanel {
             ui.add(egui::TextEdit::singleline(&mut settings.dataset).desired_width(120.0)).labelled_by(l);
             let l = ui.label("Policy run").id;
             ui.add(egui::TextEdit::singleline(&mut settings.checkpoint).hint_text("empty: scripted expert").desired_width(140.0)).labelled_by(l);
+            let l = ui.label("VLM").id;
+            ui.add(egui::TextEdit::singleline(&mut settings.vlm_checkpoint).hint_text("empty: the shipped planner").desired_width(120.0)).labelled_by(l);
         });
         if let Some(m) = &self.message {
             ui.colored_label(Color32::from_rgb(220, 140, 60), m);
@@ -370,17 +407,33 @@ impl PlansPanel {
     fn batch_view(&mut self, ui: &mut egui::Ui, settings: &PlansSettings, cmds: &mut Vec<Command>) {
         ui.horizontal(|ui| {
             ui.strong("Batch");
-            if ui.add_enabled(self.batch_job.is_none(), egui::Button::new("Run the heuristic planner over the corpus")).clicked() {
-                cmds.push(Command::StartPlannerBatch);
+            for planner in ["vlm", "heuristic"] {
+                let label = format!("Run the {planner} planner over the corpus");
+                if ui.add_enabled(self.batch_job.is_none(), egui::Button::new(label)).clicked() {
+                    cmds.push(Command::StartPlannerBatch(planner.into()));
+                }
             }
             if self.batch_job.is_some() {
                 ui.spinner();
                 ui.label("running as a job (see Jobs)");
             }
         });
-        let Some(r) = &self.batch else { return };
+        if self.batches.is_empty() {
+            return;
+        }
+        ui.horizontal(|ui| {
+            ui.label("show");
+            for name in self.batches.keys().cloned().collect::<Vec<_>>() {
+                ui.selectable_value(&mut self.batch_planner, name.clone(), name);
+            }
+            ui.separator();
+            ui.add_enabled(self.batches.len() == 2, egui::Checkbox::new(&mut self.versus_other, "against the other planner (not the labels)"));
+        });
+        let Some(r) = self.batches.get(&self.batch_planner).or_else(|| self.batches.values().next()) else { return };
+        let other = self.batches.iter().find(|(k, _)| **k != r.planner).map(|(_, v)| v);
         ui.label(format!(
-            "{} images: tuple {:.1}%, structure {:.1}%, direction {:.1}% agree with the labels · {:.2} ms per image",
+            "{}: {} images: tuple {:.1}%, structure {:.1}%, direction {:.1}% agree with the labels · {:.2} ms per image",
+            r.planner,
             r.images,
             100.0 * r.tuple_accuracy,
             100.0 * r.structure_accuracy,
@@ -395,17 +448,23 @@ impl PlansPanel {
                 });
             }
         });
-        let mut rows: Vec<&PlannerRecord> = r.records.iter().filter(|x| x.reference != x.predicted).collect();
+        // What each image is compared with: its label, or the other planner's answer.
+        let other_answer: std::collections::HashMap<i64, Option<String>> = match (self.versus_other, other) {
+            (true, Some(o)) => o.records.iter().map(|x| (x.image_id, x.predicted.clone())).collect(),
+            _ => Default::default(),
+        };
+        let versus = |x: &PlannerRecord| if self.versus_other && other.is_some() { other_answer.get(&x.image_id).cloned().flatten() } else { x.reference.clone() };
+        let mut rows: Vec<(&PlannerRecord, Option<String>)> = r.records.iter().map(|x| (x, versus(x))).filter(|(x, v)| *v != x.predicted).collect();
         match self.sort_by {
-            1 => rows.sort_by(|a, b| a.reference.cmp(&b.reference)),
-            2 => rows.sort_by(|a, b| a.predicted.cmp(&b.predicted)),
-            _ => rows.sort_by_key(|x| x.image_id),
+            1 => rows.sort_by(|a, b| a.1.cmp(&b.1)),
+            2 => rows.sort_by(|a, b| a.0.predicted.cmp(&b.0.predicted)),
+            _ => rows.sort_by_key(|x| x.0.image_id),
         }
         ui.label(format!("{} disagreements", rows.len()));
         let mut open = None;
         let mut send = None;
         ui.horizontal(|ui| {
-            for (i, h) in ["image", "label", "planner"].iter().enumerate() {
+            for (i, h) in ["image", if self.versus_other { "other planner" } else { "label" }, "planner"].iter().enumerate() {
                 if ui.selectable_label(self.sort_by == i, format!("sort by {h}")).clicked() {
                     self.sort_by = i;
                 }
@@ -413,10 +472,10 @@ impl PlansPanel {
         });
         // Virtualized: only the rows on screen are laid out, however many disagreements.
         egui::ScrollArea::vertical().id_salt("plans-batch").max_height(220.0).show_rows(ui, 22.0, rows.len(), |ui, range| {
-            for x in &rows[range] {
+            for (x, v) in &rows[range] {
                 ui.horizontal(|ui| {
                     ui.add_sized([260.0, 20.0], egui::Label::new(format!("{} {}", x.image_id, x.path)).truncate());
-                    ui.add_sized([150.0, 20.0], egui::Label::new(x.reference.as_deref().unwrap_or("none")));
+                    ui.add_sized([150.0, 20.0], egui::Label::new(v.as_deref().unwrap_or("none")));
                     ui.add_sized([150.0, 20.0], egui::Label::new(x.predicted.as_deref().unwrap_or("none")));
                     if ui.button("open").clicked() {
                         open = Some(x.image_id);

@@ -222,3 +222,70 @@ pub fn print_corpus(b: &CorpusBench) {
         println!("| export {f} (accepted labels) | {s:.2} s |");
     }
 }
+
+#[derive(Debug, Serialize)]
+pub struct PlannerBench {
+    pub preset: String,
+    pub parameters: usize,
+    pub batch_size: usize,
+    /// (decoding, threads, ms per answer, image encoding included)
+    pub latency: Vec<(String, usize, f64)>,
+    /// (threads, samples/s)
+    pub training: Vec<(usize, f64)>,
+}
+
+/// The vision-language planner's answer latency (greedy and beam) and training throughput of
+/// a preset, on synthetic images of its input size and real plan sentences.
+pub fn planner(preset: &str, reps: usize, train_steps: usize) -> anyhow::Result<PlannerBench> {
+    use dexdiff_planner::vlm::{self, Decoding, Sample, VlmConfig, VlmPlanner};
+    let mut cfg = VlmConfig::preset(preset).ok_or_else(|| anyhow::anyhow!("unknown planner preset '{preset}'"))?;
+    cfg.train.steps = train_steps;
+    cfg.train.val_images = 0;
+    let s = cfg.vision.image_size;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let samples: Vec<Sample> = dexdiff_sim::layouts::OBJECT_KINDS
+        .iter()
+        .flat_map(|o| dexdiff_core::Direction::ALL.map(|d| (o, d)))
+        .map(|(o, d)| {
+            let t = dexdiff_core::PlanTuple::new(d, *o, dexdiff_core::Structure::Edge);
+            Sample { image: (0..3 * s * s).map(|_| rng.gen()).collect(), prompt: dexdiff_planner::prompt(o), answer: dexdiff_planner::canonical_sentence(&t), object: o.to_string() }
+        })
+        .collect();
+    let dir = std::env::temp_dir().join(format!("dexdiff-bench-planner-{}", std::process::id()));
+    let mut training = vec![];
+    let mut parameters = 0;
+    for threads in [1usize, 2] {
+        std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
+        let r = vlm::train(&cfg, &samples, &[], &dir, |_, _| true)?;
+        parameters = r.parameters;
+        training.push((threads, r.samples_per_s));
+    }
+    let p = VlmPlanner::load(&dir.join("checkpoint"))?;
+    let mut latency = vec![];
+    for (name, dec) in [("greedy", Decoding::Greedy), ("beam 3", Decoding::Beam(3))] {
+        for threads in [1usize, 2] {
+            std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
+            p.answer(&samples[0].image, &samples[0].prompt, "book", dec)?;
+            let t0 = Instant::now();
+            for _ in 0..reps {
+                p.answer(&samples[0].image, &samples[0].prompt, "book", dec)?;
+            }
+            latency.push((name.to_string(), threads, t0.elapsed().as_secs_f64() * 1e3 / reps as f64));
+        }
+    }
+    std::env::remove_var("RAYON_NUM_THREADS");
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(PlannerBench { preset: preset.into(), parameters, batch_size: cfg.train.batch_size, latency, training })
+}
+
+pub fn print_planner(b: &PlannerBench) {
+    println!("vision-language planner ({} preset, {} parameters)", b.preset, b.parameters);
+    println!("| what | threads | value |");
+    println!("|---|---|---|");
+    for (d, t, ms) in &b.latency {
+        println!("| answer (image → sentence), {d} | {t} | {ms:.1} ms |");
+    }
+    for (t, sps) in &b.training {
+        println!("| training, batch {} | {t} | {sps:.0} samples/s |", b.batch_size);
+    }
+}

@@ -2,6 +2,7 @@
 //! folders or files, export for the planner's training, and a summary (counts, agreement).
 
 use super::Progress;
+use dexdiff_core::ScenarioSpec;
 use dexdiff_annotate::export::{export, ExportFormat, ExportOptions, ExportReport};
 use dexdiff_annotate::import::{import_files, list_images, ImportReport};
 use dexdiff_annotate::Corpus;
@@ -103,6 +104,11 @@ pub struct RenderJob {
     pub camera: String,
     pub seed: u64,
     pub threads: usize,
+    /// Randomized layouts (edges and walls on any side, five object kinds, distractors,
+    /// camera jitter) derived from the first scene, each with its careful oracle plan,
+    /// instead of episodes of the scenes themselves.
+    #[serde(default)]
+    pub layouts: Option<dexdiff_sim::layouts::LayoutStyle>,
 }
 
 #[derive(Debug, Serialize)]
@@ -114,12 +120,52 @@ pub struct RenderReport {
     pub images_per_s: f64,
 }
 
+fn render_camera(env: &mut dexdiff_sim::Env, r: &mut dexdiff_sim::render::Renderer, camera: &str) -> anyhow::Result<dexdiff_sim::render::RgbImage> {
+    let cam = env.world.idx.camera(camera).ok_or_else(|| anyhow::anyhow!("no camera '{camera}' in {}", env.spec().name))?;
+    r.set_view(env.world.model(), dexdiff_sim::render::View::Fixed(cam));
+    Ok(r.render(&mut env.world.data)?)
+}
+
+/// One randomized layout: its own model and renderer (the geometry changes every image),
+/// the image, and the careful oracle's plan or "nothing in reach". The scene record holds
+/// the whole spec, so the heuristic planner knows the camera the image was taken with.
+fn render_layout(
+    base: &ScenarioSpec,
+    style: dexdiff_sim::layouts::LayoutStyle,
+    seed: u64,
+    i: usize,
+    job: &RenderJob,
+    dir: &std::path::Path,
+) -> anyhow::Result<dexdiff_annotate::import::RenderedImage> {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let (spec, plan) = dexdiff_sim::layouts::random_layout(base, style, &mut rng);
+    let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec: spec.clone(), robot: dexdiff_sim::RobotSource::Builtin })?;
+    let mut r = dexdiff_sim::render::Renderer::new(env.world.model(), job.size, job.size)?;
+    env.reset(seed)?;
+    let img = render_camera(&mut env, &mut r, &job.camera)?;
+    let file = dir.join(format!("{}-{i:05}.png", spec.name));
+    img.save_png(&file)?;
+    let object = spec.object.name.clone();
+    let oracle = match &plan {
+        Some(p) => dexdiff_annotate::Label::of_plan(p, dexdiff_planner::canonical_sentence(p)),
+        None => dexdiff_annotate::Label::no_plan(&object, dexdiff_planner::no_plan_sentence(&object)),
+    };
+    let scene = serde_json::json!({
+        "scene": spec.name, "seed": seed, "camera": job.camera, "layout": style,
+        "object": {"kind": object, "pos": spec.object.position, "size": spec.object.size},
+        "oracle_plan": plan.as_ref().map(|p| p.to_string()).unwrap_or_else(|| "none".into()),
+        "spec": spec,
+    });
+    Ok(dexdiff_annotate::import::RenderedImage { file, scene, oracle })
+}
+
 /// Renders scene images (MuJoCo, front camera) of randomized episodes of the given scenes,
 /// each with its oracle plan (the scene's optimal plan) as a pre-filled draft, and imports
 /// them into the corpus at `out`.
 pub fn render(job: &RenderJob, progress: &dyn Progress) -> anyhow::Result<RenderReport> {
     use dexdiff_annotate::import::{import_rendered, RenderedImage};
-    use dexdiff_sim::render::{Renderer, View};
+    use dexdiff_sim::render::Renderer;
     use dexdiff_sim::{scenarios, Env, EnvConfig, RobotSource};
     let t0 = std::time::Instant::now();
     let specs = job.scenarios.iter().map(|s| scenarios::load(s)).collect::<Result<Vec<_>, _>>()?;
@@ -136,6 +182,10 @@ pub fn render(job: &RenderJob, progress: &dyn Progress) -> anyhow::Result<Render
         progress,
         || -> anyhow::Result<Vec<Option<(Env, Renderer)>>> { Ok(specs.iter().map(|_| None).collect()) },
         |envs, i| -> anyhow::Result<RenderedImage> {
+            let seed = job.seed * 1_000_000 + i as u64;
+            if let Some(style) = job.layouts {
+                return render_layout(&specs[0], style, seed, i, job, &dir);
+            }
             let k = i % specs.len();
             if envs[k].is_none() {
                 let env = Env::new(EnvConfig { spec: specs[k].clone(), robot: RobotSource::Builtin })?;
@@ -143,11 +193,8 @@ pub fn render(job: &RenderJob, progress: &dyn Progress) -> anyhow::Result<Render
                 envs[k] = Some((env, r));
             }
             let (env, r) = envs[k].as_mut().unwrap();
-            let seed = job.seed * 1_000_000 + i as u64;
             env.reset(seed)?;
-            let cam = env.world.idx.camera(&job.camera).ok_or_else(|| anyhow::anyhow!("no camera '{}' in {}", job.camera, env.spec().name))?;
-            r.set_view(env.world.model(), View::Fixed(cam));
-            let img = r.render(&mut env.world.data)?;
+            let img = render_camera(env, r, &job.camera)?;
             let file = dir.join(format!("{}-{i:05}.png", env.spec().name));
             img.save_png(&file)?;
             let plan = env.plan.clone();

@@ -15,6 +15,9 @@ pub struct DispatchJob {
     pub seed: u64,
     /// oracle (the scene's designed plan) or heuristic (from the rendered start image).
     pub planner: String,
+    /// The vision-language planner's checkpoint (default: the one that ships).
+    #[serde(default)]
+    pub planner_checkpoint: Option<std::path::PathBuf>,
     pub checkpoint: Option<PathBuf>,
     pub operator: String,
     pub approve: bool,
@@ -38,28 +41,28 @@ pub struct DispatchReport {
 }
 
 /// The planner's proposal for the scene's start state.
-pub fn propose_plan(scenario: &str, seed: u64, planner: &str) -> anyhow::Result<(PlanTuple, String)> {
+pub fn propose_plan(scenario: &str, seed: u64, planner: &str, planner_checkpoint: Option<&std::path::Path>) -> anyhow::Result<(PlanTuple, String)> {
     let spec = dexdiff_sim::scenarios::load(scenario)?;
     match planner {
         "oracle" => {
             let t = dexdiff_sim::env::default_plan(&spec);
             Ok((t.clone(), dexdiff_planner::canonical_sentence(&t)))
         }
-        "heuristic" => {
+        "heuristic" | "vlm" => {
+            let image_planner = super::planner::ImagePlanner::load(planner, planner_checkpoint)?;
             let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec, robot: dexdiff_sim::RobotSource::Builtin })?;
             let mut r = dexdiff_sim::render::Renderer::new(env.world.model(), 224, 224)?;
-            let p = super::planner::plan_start_state(&mut env, &mut r, seed)?;
-            let t = p.plan.ok_or_else(|| anyhow::anyhow!("the heuristic planner has no plan: {}", p.sentence))?;
+            let p = super::planner::plan_start_state(&mut env, &mut r, seed, &image_planner)?;
+            let t = p.plan.ok_or_else(|| anyhow::anyhow!("the {planner} planner has no plan: {}{}", p.sentence, p.rejected.map(|r| format!(" ({r})")).unwrap_or_default()))?;
             Ok((t, p.sentence))
         }
-        "vlm" => anyhow::bail!("the vision-language planner is not built yet; use --planner heuristic or oracle"),
-        other => anyhow::bail!("unknown planner '{other}' (oracle, heuristic)"),
+        other => anyhow::bail!("unknown planner '{other}' (oracle, heuristic, vlm)"),
     }
 }
 
 pub fn run(job: &DispatchJob) -> anyhow::Result<DispatchReport> {
     let log = AuditLog::open(&job.audit)?;
-    let (plan, sentence) = propose_plan(&job.scenario, job.seed, &job.planner)?;
+    let (plan, sentence) = propose_plan(&job.scenario, job.seed, &job.planner, job.planner_checkpoint.as_deref())?;
     let request = PlanRequest {
         scenario: job.scenario.clone(),
         seed: job.seed,

@@ -29,6 +29,9 @@ pub struct EvalJob {
     /// Who plans each episode from its start image when `plan` is None: "oracle" or "heuristic".
     #[serde(default = "oracle")]
     pub planner: String,
+    /// The vision-language planner's checkpoint for `planner = "vlm"` (default: the one that ships).
+    #[serde(default)]
+    pub planner_checkpoint: Option<PathBuf>,
 }
 
 fn oracle() -> String {
@@ -103,6 +106,10 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
     let method = dexdiff_policy::checkpoint::load_config(&job.checkpoint)?.method.as_str().to_string();
     let (i, n) = job.shard;
     let indices: Vec<usize> = (0..job.episodes).filter(|e| e % n == i).collect();
+    let image_planner = match (job.plan.is_none(), job.planner.as_str()) {
+        (false, _) | (true, "oracle") => None,
+        (true, name) => Some(super::planner::ImagePlanner::load(name, job.planner_checkpoint.as_deref())?),
+    };
     let t0 = std::time::Instant::now();
     progress.start("eval", indices.len() as u64);
     let episodes = parallel_map(
@@ -117,14 +124,14 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
                 policy.cfg.validate().map_err(anyhow::Error::msg)?;
             }
             let env = Env::new(EnvConfig { spec: spec.clone(), robot: RobotSource::Builtin })?;
-            let renderer = (job.planner == "heuristic" && job.plan.is_none()).then(|| dexdiff_sim::render::Renderer::new(env.world.model(), 224, 224)).transpose()?;
+            let renderer = image_planner.is_some().then(|| dexdiff_sim::render::Renderer::new(env.world.model(), 224, 224)).transpose()?;
             Ok((env, Arc::new(policy), renderer))
         },
         |(env, policy, renderer), k| -> anyhow::Result<EpisodeInfo> {
             let e = indices[k];
             let seed = EVAL_SEED_BASE + job.seed * dexdiff_sim::collect::SEEDS_PER_DATASET + e as u64;
             let plan = match renderer {
-                Some(r) => match super::planner::plan_start_state(env, r, seed)?.plan {
+                Some(r) => match super::planner::plan_start_state(env, r, seed, image_planner.as_ref().expect("a renderer only with an image planner"))?.plan {
                     Some(p) => p,
                     // No plan: the episode fails as it stands (the policy is not run).
                     None => return Ok(no_plan_episode(env, seed)),
@@ -140,7 +147,7 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
             scenario: spec.name.clone(),
             method,
             checkpoint: job.checkpoint.clone(),
-            plan: if job.plan.is_none() && job.planner == "heuristic" { "heuristic".into() } else { plan.to_string() },
+            plan: if image_planner.is_some() { job.planner.clone() } else { plan.to_string() },
             planner: if job.plan.is_some() { "given".into() } else { job.planner.clone() },
         },
         episodes,

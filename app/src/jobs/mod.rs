@@ -36,6 +36,10 @@ pub enum JobSpec {
     CorpusRender(corpus::RenderJob),
     #[serde(rename = "eval-planner")]
     EvalPlanner(planner::EvalPlannerJob),
+    #[serde(rename = "train-planner")]
+    TrainPlanner(planner::TrainPlannerJob),
+    #[serde(rename = "finetune-planner")]
+    FinetunePlanner(planner::FinetunePlannerJob),
 }
 
 /// What a finished job reports: one line for people, the full report as JSON, and the
@@ -61,6 +65,8 @@ impl JobSpec {
             JobSpec::CorpusExport(_) => "corpus export",
             JobSpec::CorpusRender(_) => "corpus render",
             JobSpec::EvalPlanner(_) => "eval-planner",
+            JobSpec::TrainPlanner(_) => "train-planner",
+            JobSpec::FinetunePlanner(_) => "finetune-planner",
         }
     }
 
@@ -76,6 +82,8 @@ impl JobSpec {
             JobSpec::CorpusExport(j) => format!("export {} as {:?} → {}", j.corpus.display(), j.format, j.out.display()),
             JobSpec::CorpusRender(j) => format!("render {} scene images → {}", j.n, j.out.display()),
             JobSpec::EvalPlanner(j) => format!("eval-planner {} on {}", j.planner, j.corpus.display()),
+            JobSpec::TrainPlanner(j) => format!("train-planner {} on {} → {}", j.preset, j.corpus.display(), j.out.display()),
+            JobSpec::FinetunePlanner(j) => format!("finetune-planner LoRA r{} on {} → {}", j.options.lora.rank, j.corpus.display(), j.out.display()),
         }
     }
 
@@ -127,6 +135,14 @@ impl JobSpec {
             JobSpec::EvalPlanner(j) => {
                 let r = planner::eval_planner(j, progress)?;
                 out(planner::summary(&r), vec![], &r, j.out.iter().cloned().collect())
+            }
+            JobSpec::TrainPlanner(j) => {
+                let r = planner::train_planner(j, progress)?;
+                out(planner::train_summary("train-planner", &r), vec![], &r, vec![j.out.clone()])
+            }
+            JobSpec::FinetunePlanner(j) => {
+                let r = planner::finetune_planner(j, progress)?;
+                out(planner::train_summary("finetune-planner", &r), vec![], &r, vec![j.out.clone()])
             }
         }
     }

@@ -6,7 +6,10 @@ use super::Progress;
 use dexdiff_annotate::{Corpus, ImageFilter};
 use dexdiff_core::camera::Pinhole;
 use dexdiff_core::ScenarioSpec;
+use dexdiff_core::PlanTuple;
 use dexdiff_planner::heuristic::{self, HeuristicConfig, HeuristicPlan, Rgb};
+use dexdiff_planner::vlm::{Decoding, VlmPlanner};
+use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -39,20 +42,107 @@ pub fn heuristic_on(spec: &ScenarioSpec, camera: &str, width: usize, height: usi
     Ok(heuristic::plan(&Rgb { width, height, data }, &cam, object, &HeuristicConfig { table_z, ..Default::default() }))
 }
 
-/// The heuristic planner on the start state of episode `seed` of `env`'s scene, seen by its
+/// The vision-language planner that ships with the project (`assets/models/planner`), if
+/// present; `scripts/train-default-planner.sh` retrains it.
+pub fn default_vlm_checkpoint() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/planner");
+    dir.join("config.json").is_file().then_some(dir)
+}
+
+/// A planner that reads scene images: the heuristic baseline or a vision-language model.
+#[derive(Clone)]
+pub enum ImagePlanner {
+    Heuristic,
+    Vlm { planner: Arc<VlmPlanner>, checkpoint: PathBuf, decoding: Decoding },
+}
+
+/// What an image planner answered: its sentence, and the tuple when the sentence is a plan
+/// (None: it says nothing is in reach, or the parser rejected it, with the reason).
+#[derive(Debug, Clone, Serialize)]
+pub struct PlannerOutput {
+    pub plan: Option<PlanTuple>,
+    pub sentence: String,
+    pub rejected: Option<String>,
+    pub ms: f64,
+}
+
+impl ImagePlanner {
+    /// `heuristic`, or `vlm` from `checkpoint` (default: the planner that ships).
+    pub fn load(name: &str, checkpoint: Option<&Path>) -> anyhow::Result<Self> {
+        match name {
+            "heuristic" => Ok(Self::Heuristic),
+            "vlm" => {
+                let dir = match checkpoint {
+                    Some(c) => c.to_path_buf(),
+                    None => default_vlm_checkpoint().ok_or_else(|| anyhow::anyhow!("no vision-language planner ships in assets/models/planner: train one (scripts/train-default-planner.sh) or pass --planner-checkpoint"))?,
+                };
+                let dir = if dir.join("checkpoint/config.json").is_file() { dir.join("checkpoint") } else { dir };
+                Ok(Self::Vlm { planner: Arc::new(VlmPlanner::load(&dir)?), checkpoint: dir, decoding: Decoding::Greedy })
+            }
+            other => anyhow::bail!("unknown image planner '{other}' (heuristic, vlm)"),
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Heuristic => "heuristic",
+            Self::Vlm { .. } => "vlm",
+        }
+    }
+
+    /// Plans for `object` on an image that `camera` of `spec` took (the VLM needs only the image).
+    pub fn plan(&self, spec: &ScenarioSpec, camera: &str, width: usize, height: usize, data: &[u8], object: &str) -> anyhow::Result<PlannerOutput> {
+        let t0 = std::time::Instant::now();
+        let (plan, sentence, rejected) = match self {
+            Self::Heuristic => {
+                let p = heuristic_on(spec, camera, width, height, data, object)?;
+                (p.plan, p.sentence, None)
+            }
+            Self::Vlm { planner, decoding, .. } => {
+                let a = planner.plan(&Rgb { width, height, data }, &dexdiff_planner::prompt(object), *decoding)?;
+                match a.parsed {
+                    Ok(p) => (p.tuple().cloned(), a.sentence, None),
+                    Err(e) => (None, a.sentence, Some(e.to_string())),
+                }
+            }
+        };
+        Ok(PlannerOutput { plan, sentence, rejected, ms: t0.elapsed().as_secs_f64() * 1e3 })
+    }
+}
+
+/// An image planner on the start state of episode `seed` of `env`'s scene, seen by its
 /// front camera through `r`.
-pub fn plan_start_state(env: &mut dexdiff_sim::Env, r: &mut dexdiff_sim::render::Renderer, seed: u64) -> anyhow::Result<HeuristicPlan> {
+pub fn plan_start_state(env: &mut dexdiff_sim::Env, r: &mut dexdiff_sim::render::Renderer, seed: u64, planner: &ImagePlanner) -> anyhow::Result<PlannerOutput> {
     env.reset(seed)?;
     let cam = env.world.idx.camera("front").ok_or_else(|| anyhow::anyhow!("scene {} has no front camera", env.spec().name))?;
     r.set_view(env.world.model(), dexdiff_sim::render::View::Fixed(cam));
     let img = r.render(&mut env.world.data)?;
-    heuristic_on(env.spec(), "front", img.width, img.height, &img.data, &env.spec().object.name)
+    planner.plan(env.spec(), "front", img.width, img.height, &img.data, &env.spec().object.name)
+}
+
+/// The spec of the scene a corpus image shows: the layout's own spec when the record holds
+/// one (randomized layouts), else the named scene.
+pub fn spec_of_record(scene: &serde_json::Value, cache: &mut BTreeMap<String, ScenarioSpec>) -> anyhow::Result<ScenarioSpec> {
+    if let Some(spec) = scene.get("spec") {
+        return Ok(serde_json::from_value(spec.clone())?);
+    }
+    let name = scene["scene"].as_str().unwrap_or("").to_string();
+    if !cache.contains_key(&name) {
+        cache.insert(name.clone(), dexdiff_sim::scenarios::load(&name)?);
+    }
+    Ok(cache[&name].clone())
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EvalPlannerJob {
     pub corpus: PathBuf,
     pub planner: String,
+    /// The VLM checkpoint (default: the one that ships).
+    #[serde(default)]
+    pub checkpoint: Option<PathBuf>,
+    /// Only the images of this split ("train", "validation", "test"; None: all), as the exports and train-planner split them (seed 0).
+    #[serde(default)]
+    pub split: Option<String>,
     /// At most this many images (0: all).
     pub limit: usize,
     pub out: Option<PathBuf>,
@@ -85,11 +175,12 @@ pub struct EvalPlannerReport {
 }
 
 pub fn eval_planner(job: &EvalPlannerJob, progress: &dyn Progress) -> anyhow::Result<EvalPlannerReport> {
-    if job.planner != "heuristic" {
-        anyhow::bail!("planner '{}' is not available: this build has the heuristic planner (the vision-language planner is not built yet)", job.planner);
-    }
+    let planner = ImagePlanner::load(&job.planner, job.checkpoint.as_deref())?;
     let corpus = Corpus::open(&job.corpus)?;
     let mut rows: Vec<_> = corpus.images(&ImageFilter { source: Some("rendered".into()), ..Default::default() })?;
+    if let Some(split) = &job.split {
+        rows.retain(|r| dexdiff_annotate::store::split_of(&r.hash, 0) == split);
+    }
     if job.limit > 0 {
         rows.truncate(job.limit);
     }
@@ -101,19 +192,13 @@ pub fn eval_planner(job: &EvalPlannerJob, progress: &dyn Progress) -> anyhow::Re
             anyhow::bail!("cancelled");
         }
         let scene: serde_json::Value = serde_json::from_str(row.scene.as_deref().unwrap_or("{}"))?;
-        let (name, camera) = (scene["scene"].as_str().unwrap_or("").to_string(), scene["camera"].as_str().unwrap_or("front").to_string());
-        if !specs.contains_key(&name) {
-            let spec = dexdiff_sim::scenarios::load(&name).map_err(|e| anyhow::anyhow!("image {}: {e}", row.path))?;
-            specs.insert(name.clone(), spec);
-        }
-        let spec = &specs[&name];
+        let camera = scene["camera"].as_str().unwrap_or("front").to_string();
+        let spec = spec_of_record(&scene, &mut specs).map_err(|e| anyhow::anyhow!("image {}: {e}", row.path))?;
         let human = corpus.human_label(row.id)?.filter(|_| row.state == dexdiff_annotate::ReviewState::Accepted);
         let reference = human.clone().or(corpus.current_label(row.id)?);
         let object = reference.as_ref().map(|r| r.label.object.clone()).filter(|o| !o.is_empty()).unwrap_or_else(|| "book".into());
         let img = image::open(corpus.image_path(row)).map_err(|e| anyhow::anyhow!("{}: {e}", row.path))?.to_rgb8();
-        let t0 = std::time::Instant::now();
-        let p = heuristic_on(spec, &camera, img.width() as usize, img.height() as usize, img.as_raw(), &object)?;
-        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        let p = planner.plan(&spec, &camera, img.width() as usize, img.height() as usize, img.as_raw(), &object)?;
         records.push(PlannerRecord {
             image_id: row.id,
             path: row.path.clone(),
@@ -121,7 +206,7 @@ pub fn eval_planner(job: &EvalPlannerJob, progress: &dyn Progress) -> anyhow::Re
             reference_is_human: human.is_some(),
             predicted: p.plan.map(|t| t.to_string()),
             sentence: p.sentence,
-            ms,
+            ms: p.ms,
         });
         progress.advance(1);
     }
@@ -176,5 +261,116 @@ pub fn summary(r: &EvalPlannerReport) -> String {
         r.mean_ms,
         conf(&r.structure_confusion),
         conf(&r.direction_confusion)
+    )
+}
+
+/// `train-planner`: a vision-language planner from scratch on a corpus's labelled images
+/// (the human label when accepted, else the oracle's draft; rejected images are left out),
+/// its train split for training and its validation split for the held-out accuracy.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainPlannerJob {
+    pub corpus: PathBuf,
+    pub out: PathBuf,
+    pub preset: String,
+    pub steps: Option<usize>,
+    pub seed: u64,
+}
+
+/// `finetune-planner`: LoRA adapters on a trained planner, on a second corpus.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FinetunePlannerJob {
+    pub corpus: PathBuf,
+    /// The planner to adapt (default: the one that ships).
+    pub base: Option<PathBuf>,
+    pub out: PathBuf,
+    pub options: dexdiff_planner::vlm::FinetuneOptions,
+}
+
+/// The labelled images of `split` as planner samples at `size` × `size`.
+pub fn corpus_samples(corpus: &Path, split: &str, size: usize, progress: &dyn Progress) -> anyhow::Result<Vec<dexdiff_planner::vlm::Sample>> {
+    let corpus = Corpus::open(corpus)?;
+    let rows: Vec<_> = corpus.images(&ImageFilter::default())?.into_iter().filter(|r| dexdiff_annotate::store::split_of(&r.hash, 0) == split).collect();
+    progress.start(&format!("load {split}"), rows.len() as u64);
+    let mut out = vec![];
+    for row in rows {
+        progress.advance(1);
+        if row.state == dexdiff_annotate::ReviewState::Rejected {
+            continue;
+        }
+        let Some(label) = corpus.current_label(row.id)? else { continue };
+        let l = label.label;
+        if l.sentence.trim().is_empty() || l.object.trim().is_empty() {
+            continue;
+        }
+        let img = match image::open(corpus.image_path(&row)) {
+            Ok(i) => i.to_rgb8(),
+            // A corrupt file is reported and skipped; the rest loads.
+            Err(e) => {
+                eprintln!("skipping {}: {e}", row.path);
+                continue;
+            }
+        };
+        let rgb = Rgb { width: img.width() as usize, height: img.height() as usize, data: img.as_raw() };
+        out.push(dexdiff_planner::vlm::Sample { image: dexdiff_planner::vlm::resize_rgb(&rgb, size), prompt: l.prompt.clone(), answer: l.sentence.clone(), object: l.object.clone() });
+    }
+    progress.finish();
+    Ok(out)
+}
+
+pub fn train_planner(job: &TrainPlannerJob, progress: &dyn Progress) -> anyhow::Result<dexdiff_planner::vlm::TrainReport> {
+    let mut cfg = dexdiff_planner::vlm::VlmConfig::preset(&job.preset).ok_or_else(|| anyhow::anyhow!("unknown planner preset '{}' (tiny, cpu, gpu)", job.preset))?;
+    cfg.seed = job.seed;
+    if let Some(s) = job.steps {
+        cfg.train.steps = s;
+    }
+    let size = cfg.vision.image_size;
+    let train = corpus_samples(&job.corpus, "train", size, progress)?;
+    let val = corpus_samples(&job.corpus, "validation", size, progress)?;
+    std::fs::create_dir_all(&job.out)?;
+    std::fs::write(job.out.join("job.json"), serde_json::to_string_pretty(job)?)?;
+    progress.start("train-planner", cfg.train.steps as u64);
+    let r = dexdiff_planner::vlm::train(&cfg, &train, &val, &job.out, |_, loss| {
+        progress.advance(1);
+        progress.set_message(&format!("loss {loss:.4}"));
+        !progress.cancelled()
+    })?;
+    progress.finish();
+    Ok(r)
+}
+
+pub fn finetune_planner(job: &FinetunePlannerJob, progress: &dyn Progress) -> anyhow::Result<dexdiff_planner::vlm::TrainReport> {
+    let base = match &job.base {
+        Some(b) => b.clone(),
+        None => default_vlm_checkpoint().ok_or_else(|| anyhow::anyhow!("no planner ships in assets/models/planner; pass --base"))?,
+    };
+    let base = if base.join("checkpoint/config.json").is_file() { base.join("checkpoint") } else { base };
+    let size = VlmPlanner::load(&base)?.cfg.vision.image_size;
+    let train = corpus_samples(&job.corpus, "train", size, progress)?;
+    let val = corpus_samples(&job.corpus, "validation", size, progress)?;
+    std::fs::create_dir_all(&job.out)?;
+    std::fs::write(job.out.join("job.json"), serde_json::to_string_pretty(job)?)?;
+    progress.start("finetune-planner", job.options.steps as u64);
+    let r = dexdiff_planner::vlm::finetune(&base, &job.options, &train, &val, &job.out, |_, loss| {
+        progress.advance(1);
+        progress.set_message(&format!("loss {loss:.4}"));
+        !progress.cancelled()
+    })?;
+    progress.finish();
+    Ok(r)
+}
+
+pub fn train_summary(what: &str, r: &dexdiff_planner::vlm::TrainReport) -> String {
+    format!(
+        "{what}: {} steps on {} images in {:.0} s ({:.0} samples/s), loss {:.4}, {} of {} parameters trained; held-out tuple accuracy {} on {} images; checkpoint {}",
+        r.steps,
+        r.train_samples,
+        r.wall_time_s,
+        r.samples_per_s,
+        r.final_loss,
+        r.trained_parameters,
+        r.parameters,
+        r.val_tuple_accuracy.map(|a| format!("{:.1}%", 100.0 * a)).unwrap_or_else(|| "-".into()),
+        r.val_images,
+        r.checkpoint
     )
 }

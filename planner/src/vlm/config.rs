@@ -79,9 +79,11 @@ impl VlmConfig {
         Self {
             preset: "cpu".into(),
             seed: 0,
-            vision: VisionConfig { image_size: 112, patch: 8, dim: 64, layers: 2, heads: 4, mlp: 128 },
+            // 7 × 7 patches of 16 px: 4× the training throughput of 8 px patches here
+            // (147 vs 35 samples/s, `cargo run --release -p dexdiff-planner --example speed`).
+            vision: VisionConfig { image_size: 112, patch: 16, dim: 64, layers: 2, heads: 4, mlp: 128 },
             query: QueryConfig { queries: 16, layers: 1, heads: 4, mlp: 128 },
-            decoder: DecoderConfig { dim: 64, layers: 2, heads: 4, mlp: 128, max_text: 40 },
+            decoder: DecoderConfig { dim: 64, layers: 2, heads: 4, mlp: 128, max_text: 32 },
             lora: None,
             train: VlmTrainConfig { steps: 3000, batch_size: 32, lr: 1e-3, warmup_steps: 200, weight_decay: 0.01, grad_clip: 1.0, dropout: 0.0, val_images: 200 },
         }
