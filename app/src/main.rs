@@ -242,10 +242,45 @@ enum Job {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Train the vision-language planner on a corpus (train split; validation split held out).
-    TrainPlanner {
+    /// The paper's tables: collect (or reuse) datasets, train every method, evaluate every
+    /// planner × method × scene, write Table 1 and the planner table (resumable).
+    Reproduce {
+        #[arg(long, default_value = "results/reproduce")]
+        out: PathBuf,
+        /// Datasets are read from (or collected into) DATA/<scene>.
+        #[arg(long, default_value = "data")]
+        data: PathBuf,
+        #[arg(long, default_value = "runs/reproduce")]
+        runs: PathBuf,
+        /// Repeatable; default: basic, empty, broad, surround.
+        #[arg(long = "scenario")]
+        scenarios: Vec<String>,
+        /// Repeatable; default: gcad, dpt, dpc, bc, dt.
+        #[arg(long = "method", value_parser = parse_method)]
+        methods: Vec<dexdiff_policy::Method>,
+        /// Repeatable; default: vlm, heuristic (the first gives Table 1).
+        #[arg(long = "planner")]
+        planners: Vec<String>,
         #[arg(long)]
-        corpus: PathBuf,
+        planner_checkpoint: Option<PathBuf>,
+        #[arg(long, default_value = "cpu")]
+        preset: String,
+        #[arg(long)]
+        steps: Option<usize>,
+        #[arg(long, default_value_t = 400)]
+        collect_episodes: usize,
+        #[arg(long, default_value_t = 35)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = jobs::default_threads())]
+        threads: usize,
+    },
+    /// Train the vision-language planner on corpora (train splits; validation splits held out).
+    TrainPlanner {
+        /// Repeatable: the corpora are pooled.
+        #[arg(long = "corpus", required = true)]
+        corpora: Vec<PathBuf>,
         #[arg(long)]
         out: PathBuf,
         /// tiny, cpu or gpu.
@@ -258,8 +293,9 @@ enum Job {
     },
     /// Fine-tune LoRA adapters of a trained planner on a second corpus (the base stays frozen).
     FinetunePlanner {
-        #[arg(long)]
-        corpus: PathBuf,
+        /// Repeatable: the corpora are pooled.
+        #[arg(long = "corpus", required = true)]
+        corpora: Vec<PathBuf>,
         /// The planner to adapt (default: assets/models/planner).
         #[arg(long)]
         base: Option<PathBuf>,
@@ -561,12 +597,30 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             }
         }
-        Job::TrainPlanner { corpus, out, preset, steps, seed } => {
-            run_spec(JobSpec::TrainPlanner(jobs::planner::TrainPlannerJob { corpus, out, preset, steps, seed }), cli.json, progress.as_ref())?;
+        Job::Reproduce { out, data, runs, scenarios, methods, planners, planner_checkpoint, preset, steps, collect_episodes, episodes, seed, threads } => {
+            let job = jobs::reproduce::ReproduceJob {
+                out,
+                data,
+                runs,
+                scenarios: if scenarios.is_empty() { ["basic", "empty", "broad", "surround"].map(String::from).to_vec() } else { scenarios },
+                methods: if methods.is_empty() { dexdiff_policy::Method::ALL.to_vec() } else { methods },
+                planners: if planners.is_empty() { vec!["vlm".into(), "heuristic".into()] } else { planners },
+                planner_checkpoint,
+                preset,
+                steps,
+                collect_episodes,
+                episodes,
+                seed,
+                threads,
+            };
+            run_spec(JobSpec::Reproduce(job), cli.json, progress.as_ref())?;
         }
-        Job::FinetunePlanner { corpus, base, out, rank, alpha, steps, batch_size, lr, seed } => {
+        Job::TrainPlanner { corpora, out, preset, steps, seed } => {
+            run_spec(JobSpec::TrainPlanner(jobs::planner::TrainPlannerJob { corpora, out, preset, steps, seed }), cli.json, progress.as_ref())?;
+        }
+        Job::FinetunePlanner { corpora, base, out, rank, alpha, steps, batch_size, lr, seed } => {
             let options = dexdiff_planner::vlm::FinetuneOptions { lora: dexdiff_planner::vlm::LoraConfig { rank, alpha }, steps, batch_size, lr, seed, val_images: 200 };
-            run_spec(JobSpec::FinetunePlanner(jobs::planner::FinetunePlannerJob { corpus, base, out, options }), cli.json, progress.as_ref())?;
+            run_spec(JobSpec::FinetunePlanner(jobs::planner::FinetunePlannerJob { corpora, base, out, options }), cli.json, progress.as_ref())?;
         }
         Job::EvalPlanner { corpus, planner, checkpoint, split, limit, out } => {
             run_spec(JobSpec::EvalPlanner(jobs::planner::EvalPlannerJob { corpus, planner, checkpoint, split, limit, out }), cli.json, progress.as_ref())?;

@@ -99,7 +99,11 @@ fn learns_to_answer_from_the_image_saves_loads_and_refuses_a_wrong_checkpoint() 
         assert!(a.sentence.contains("the stapler"), "{}", a.sentence);
     }
     // A larger image is resized to the planner's input.
-    let big = scene(4 * s, true);
+    let small = scene(s, true);
+    let big: Vec<u8> = (0..16 * s * s).flat_map(|i| {
+        let (y, x) = (i / (4 * s) / 4, i % (4 * s) / 4);
+        small[3 * (y * s + x)..3 * (y * s + x) + 3].to_vec()
+    }).collect();
     assert_eq!(p.plan(&Rgb { width: 4 * s, height: 4 * s, data: &big }, "How to grasp the book?", Decoding::Greedy).unwrap().sentence, RIGHT);
 
     // A config whose sizes differ from the weights is refused with what was expected.
@@ -133,3 +137,22 @@ fn learns_to_answer_from_the_image_saves_loads_and_refuses_a_wrong_checkpoint() 
 }
 
 
+
+#[test]
+fn augmentation_shifts_and_rescales_without_changing_the_size() {
+    use rand::SeedableRng;
+    let s = 16;
+    let img = scene(s, true);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    assert_eq!(vlm::train::augment(&img, s, 0, 0.0, &mut rng), img, "no augmentation: the image itself");
+    let mut moved = 0;
+    for _ in 0..20 {
+        let a = vlm::train::augment(&img, s, 3, 0.1, &mut rng);
+        assert_eq!(a.len(), img.len());
+        // Still a red block on a tan table: the number of reddish pixels changes by at most the shifted rows/columns.
+        let red = |v: &[u8]| v.chunks(3).filter(|p| p[0] > 150 && p[1] < 80).count();
+        assert!((red(&a) as i64 - red(&img) as i64).abs() <= 3 * 16 * 2, "{} vs {}", red(&a), red(&img));
+        moved += (a != img) as usize;
+    }
+    assert!(moved >= 18, "augmented copies differ from the original");
+}

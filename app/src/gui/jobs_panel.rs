@@ -218,14 +218,14 @@ impl JobForm {
                 out: opt(&self.eval_out).map(PathBuf::from),
             }),
             JobKind::TrainPlanner => JobSpec::TrainPlanner(crate::jobs::planner::TrainPlannerJob {
-                corpus: need(&self.corpus, "the corpus folder")?,
+                corpora: vec![need(&self.corpus, "the corpus folder")?],
                 out: need(&self.out, "the run folder")?,
                 preset: if ["tiny", "cpu", "gpu"].contains(&self.preset.as_str()) { self.preset.clone() } else { "cpu".into() },
                 steps: opt(&self.steps).map(|s| s.parse().map_err(|_| format!("steps '{s}' is not a number"))).transpose()?,
                 seed: self.seed,
             }),
             JobKind::FinetunePlanner => JobSpec::FinetunePlanner(crate::jobs::planner::FinetunePlannerJob {
-                corpus: need(&self.corpus, "the corpus folder")?,
+                corpora: vec![need(&self.corpus, "the corpus folder")?],
                 base: opt(&self.planner_checkpoint).map(PathBuf::from),
                 out: need(&self.out, "the run folder")?,
                 options: dexdiff_planner::vlm::FinetuneOptions {

@@ -10,6 +10,8 @@ pub mod dispatch;
 pub mod eval;
 pub mod expert;
 pub mod planner;
+pub mod plots;
+pub mod reproduce;
 pub mod scenes;
 pub mod sim;
 pub mod train;
@@ -40,6 +42,7 @@ pub enum JobSpec {
     TrainPlanner(planner::TrainPlannerJob),
     #[serde(rename = "finetune-planner")]
     FinetunePlanner(planner::FinetunePlannerJob),
+    Reproduce(reproduce::ReproduceJob),
 }
 
 /// What a finished job reports: one line for people, the full report as JSON, and the
@@ -67,6 +70,7 @@ impl JobSpec {
             JobSpec::EvalPlanner(_) => "eval-planner",
             JobSpec::TrainPlanner(_) => "train-planner",
             JobSpec::FinetunePlanner(_) => "finetune-planner",
+            JobSpec::Reproduce(_) => "reproduce",
         }
     }
 
@@ -82,8 +86,9 @@ impl JobSpec {
             JobSpec::CorpusExport(j) => format!("export {} as {:?} → {}", j.corpus.display(), j.format, j.out.display()),
             JobSpec::CorpusRender(j) => format!("render {} scene images → {}", j.n, j.out.display()),
             JobSpec::EvalPlanner(j) => format!("eval-planner {} on {}", j.planner, j.corpus.display()),
-            JobSpec::TrainPlanner(j) => format!("train-planner {} on {} → {}", j.preset, j.corpus.display(), j.out.display()),
-            JobSpec::FinetunePlanner(j) => format!("finetune-planner LoRA r{} on {} → {}", j.options.lora.rank, j.corpus.display(), j.out.display()),
+            JobSpec::TrainPlanner(j) => format!("train-planner {} on {} corpus(es) → {}", j.preset, j.corpora.len(), j.out.display()),
+            JobSpec::FinetunePlanner(j) => format!("finetune-planner LoRA r{} on {} corpus(es) → {}", j.options.lora.rank, j.corpora.len(), j.out.display()),
+            JobSpec::Reproduce(j) => format!("reproduce {} scenes × {} methods × {} planners → {}", j.scenarios.len(), j.methods.len(), j.planners.len(), j.out.display()),
         }
     }
 
@@ -143,6 +148,11 @@ impl JobSpec {
             JobSpec::FinetunePlanner(j) => {
                 let r = planner::finetune_planner(j, progress)?;
                 out(planner::train_summary("finetune-planner", &r), vec![], &r, vec![j.out.clone()])
+            }
+            JobSpec::Reproduce(j) => {
+                let r = reproduce::run(j, progress)?;
+                let details = r.stages.iter().filter(|s| s.ran).map(|s| format!("{} {}: {:.1} s", s.stage, s.what, s.wall_time_s)).collect();
+                out(reproduce::summary(&r), details, &r, r.files.clone())
             }
         }
     }

@@ -269,7 +269,8 @@ pub fn summary(r: &EvalPlannerReport) -> String {
 /// its train split for training and its validation split for the held-out accuracy.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrainPlannerJob {
-    pub corpus: PathBuf,
+    /// One or more corpora, pooled.
+    pub corpora: Vec<PathBuf>,
     pub out: PathBuf,
     pub preset: String,
     pub steps: Option<usize>,
@@ -279,7 +280,7 @@ pub struct TrainPlannerJob {
 /// `finetune-planner`: LoRA adapters on a trained planner, on a second corpus.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FinetunePlannerJob {
-    pub corpus: PathBuf,
+    pub corpora: Vec<PathBuf>,
     /// The planner to adapt (default: the one that ships).
     pub base: Option<PathBuf>,
     pub out: PathBuf,
@@ -317,6 +318,19 @@ pub fn corpus_samples(corpus: &Path, split: &str, size: usize, progress: &dyn Pr
     Ok(out)
 }
 
+/// The train and validation splits of several corpora, pooled.
+fn pooled_samples(corpora: &[PathBuf], size: usize, progress: &dyn Progress) -> anyhow::Result<(Vec<dexdiff_planner::vlm::Sample>, Vec<dexdiff_planner::vlm::Sample>)> {
+    if corpora.is_empty() {
+        anyhow::bail!("name at least one corpus");
+    }
+    let (mut train, mut val) = (vec![], vec![]);
+    for c in corpora {
+        train.extend(corpus_samples(c, "train", size, progress)?);
+        val.extend(corpus_samples(c, "validation", size, progress)?);
+    }
+    Ok((train, val))
+}
+
 pub fn train_planner(job: &TrainPlannerJob, progress: &dyn Progress) -> anyhow::Result<dexdiff_planner::vlm::TrainReport> {
     let mut cfg = dexdiff_planner::vlm::VlmConfig::preset(&job.preset).ok_or_else(|| anyhow::anyhow!("unknown planner preset '{}' (tiny, cpu, gpu)", job.preset))?;
     cfg.seed = job.seed;
@@ -324,8 +338,7 @@ pub fn train_planner(job: &TrainPlannerJob, progress: &dyn Progress) -> anyhow::
         cfg.train.steps = s;
     }
     let size = cfg.vision.image_size;
-    let train = corpus_samples(&job.corpus, "train", size, progress)?;
-    let val = corpus_samples(&job.corpus, "validation", size, progress)?;
+    let (train, val) = pooled_samples(&job.corpora, size, progress)?;
     std::fs::create_dir_all(&job.out)?;
     std::fs::write(job.out.join("job.json"), serde_json::to_string_pretty(job)?)?;
     progress.start("train-planner", cfg.train.steps as u64);
@@ -345,8 +358,7 @@ pub fn finetune_planner(job: &FinetunePlannerJob, progress: &dyn Progress) -> an
     };
     let base = if base.join("checkpoint/config.json").is_file() { base.join("checkpoint") } else { base };
     let size = VlmPlanner::load(&base)?.cfg.vision.image_size;
-    let train = corpus_samples(&job.corpus, "train", size, progress)?;
-    let val = corpus_samples(&job.corpus, "validation", size, progress)?;
+    let (train, val) = pooled_samples(&job.corpora, size, progress)?;
     std::fs::create_dir_all(&job.out)?;
     std::fs::write(job.out.join("job.json"), serde_json::to_string_pretty(job)?)?;
     progress.start("finetune-planner", job.options.steps as u64);

@@ -56,6 +56,13 @@ pub struct VlmTrainConfig {
     pub dropout: f64,
     /// Validation images decoded at the end of training (0: none).
     pub val_images: usize,
+    /// Augmentation: each training image shifted by up to this many pixels (edges repeated)
+    /// and its brightness scaled by up to ± this fraction; the plan does not change with
+    /// either, so the planner learns not to depend on them.
+    #[serde(default)]
+    pub augment_shift: usize,
+    #[serde(default)]
+    pub augment_brightness: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -85,7 +92,18 @@ impl VlmConfig {
             query: QueryConfig { queries: 16, layers: 1, heads: 4, mlp: 128 },
             decoder: DecoderConfig { dim: 64, layers: 2, heads: 4, mlp: 128, max_text: 32 },
             lora: None,
-            train: VlmTrainConfig { steps: 3000, batch_size: 32, lr: 1e-3, warmup_steps: 200, weight_decay: 0.01, grad_clip: 1.0, dropout: 0.0, val_images: 200 },
+            train: VlmTrainConfig {
+                steps: 6000,
+                batch_size: 32,
+                lr: 1e-3,
+                warmup_steps: 200,
+                weight_decay: 0.05,
+                grad_clip: 1.0,
+                dropout: 0.1,
+                val_images: 300,
+                augment_shift: 4,
+                augment_brightness: 0.1,
+            },
         }
     }
 
@@ -100,6 +118,10 @@ impl VlmConfig {
         c.train.batch_size = 8;
         c.train.warmup_steps = 20;
         c.train.val_images = 8;
+        c.train.dropout = 0.0;
+        c.train.weight_decay = 0.01;
+        c.train.augment_shift = 0;
+        c.train.augment_brightness = 0.0;
         c
     }
 
@@ -110,7 +132,18 @@ impl VlmConfig {
         c.vision = VisionConfig { image_size: 224, patch: 16, dim: 384, layers: 12, heads: 6, mlp: 1536 };
         c.query = QueryConfig { queries: 32, layers: 6, heads: 6, mlp: 1536 };
         c.decoder = DecoderConfig { dim: 512, layers: 8, heads: 8, mlp: 2048, max_text: 64 };
-        c.train = VlmTrainConfig { steps: 50_000, batch_size: 64, lr: 3e-4, warmup_steps: 2000, weight_decay: 0.05, grad_clip: 1.0, dropout: 0.1, val_images: 1000 };
+        c.train = VlmTrainConfig {
+            steps: 50_000,
+            batch_size: 64,
+            lr: 3e-4,
+            warmup_steps: 2000,
+            weight_decay: 0.05,
+            grad_clip: 1.0,
+            dropout: 0.1,
+            val_images: 1000,
+            augment_shift: 8,
+            augment_brightness: 0.1,
+        };
         c
     }
 

@@ -99,6 +99,29 @@ fn encode_all(tk: &PlanTokenizer, samples: &[Sample], len: usize, size: usize) -
     Ok(e)
 }
 
+/// A shifted (edges repeated) and brightness-scaled copy of an RGB image.
+pub fn augment(img: &[u8], size: usize, shift: usize, brightness: f64, rng: &mut ChaCha8Rng) -> Vec<u8> {
+    if shift == 0 && brightness <= 0.0 {
+        return img.to_vec();
+    }
+    let s = shift as i64;
+    let (dx, dy) = if s > 0 { (rng.gen_range(-s..=s), rng.gen_range(-s..=s)) } else { (0, 0) };
+    let k = if brightness > 0.0 { 1.0 + rng.gen_range(-brightness..brightness) } else { 1.0 };
+    let mut out = vec![0u8; img.len()];
+    let n = size as i64;
+    for y in 0..n {
+        let sy = (y - dy).clamp(0, n - 1);
+        for x in 0..n {
+            let sx = (x - dx).clamp(0, n - 1);
+            let (o, i) = (3 * (y * n + x) as usize, 3 * (sy * n + sx) as usize);
+            for c in 0..3 {
+                out[o + c] = (img[i + c] as f64 * k).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    out
+}
+
 /// The shared loop: trains `trainable` on `samples` and returns (steps, last loss, seconds).
 #[allow(clippy::too_many_arguments)]
 fn run_loop(
@@ -129,7 +152,8 @@ fn run_loop(
         opt_decay.set_learning_rate(lr);
         opt_plain.set_learning_rate(lr);
         let idx: Vec<usize> = (0..t.batch_size).map(|_| rng.gen_range(0..samples.len())).collect();
-        let images = image_batch(&idx.iter().map(|&i| samples[i].image.as_slice()).collect::<Vec<_>>(), size, dev)?;
+        let augmented: Vec<Vec<u8>> = idx.iter().map(|&i| augment(&samples[i].image, size, t.augment_shift, t.augment_brightness, &mut rng)).collect();
+        let images = image_batch(&augmented.iter().map(|v| v.as_slice()).collect::<Vec<_>>(), size, dev)?;
         let tokens = Tensor::from_vec(idx.iter().flat_map(|&i| enc.tokens[i].iter().copied()).collect::<Vec<_>>(), (idx.len(), len), dev)?;
         let scored = Tensor::from_vec(idx.iter().flat_map(|&i| enc.scored[i].iter().copied()).collect::<Vec<_>>(), (idx.len(), len), dev)?;
         let loss = net.loss(&images, &tokens, &scored, &ctx)?;
