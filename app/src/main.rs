@@ -215,7 +215,7 @@ enum Job {
         #[arg(long, default_value = "How to grasp the book?")]
         prompt: String,
         /// heuristic or vlm.
-        #[arg(long, default_value = "heuristic")]
+        #[arg(long, default_value = "vlm")]
         planner: String,
         /// The vision-language planner (default: assets/models/planner).
         #[arg(long)]
@@ -229,7 +229,7 @@ enum Job {
         #[arg(long)]
         corpus: PathBuf,
         /// heuristic or vlm.
-        #[arg(long, default_value = "heuristic")]
+        #[arg(long, default_value = "vlm")]
         planner: String,
         /// The vision-language planner (default: assets/models/planner).
         #[arg(long)]
@@ -275,6 +275,9 @@ enum Job {
         seed: u64,
         #[arg(long, default_value_t = jobs::default_threads())]
         threads: usize,
+        /// Also evaluate on assets/scenarios/generalization/<scene>.toml (beyond the training ranges).
+        #[arg(long)]
+        generalization: bool,
     },
     /// Train the vision-language planner on corpora (train splits; validation splits held out).
     TrainPlanner {
@@ -321,7 +324,7 @@ enum Job {
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// oracle, heuristic or vlm.
-        #[arg(long, default_value = "heuristic")]
+        #[arg(long, default_value = "vlm")]
         planner: String,
         /// The vision-language planner for --planner vlm (default: assets/models/planner).
         #[arg(long)]
@@ -597,7 +600,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             }
         }
-        Job::Reproduce { out, data, runs, scenarios, methods, planners, planner_checkpoint, preset, steps, collect_episodes, episodes, seed, threads } => {
+        Job::Reproduce { out, data, runs, scenarios, methods, planners, planner_checkpoint, preset, steps, collect_episodes, episodes, seed, threads, generalization } => {
             let job = jobs::reproduce::ReproduceJob {
                 out,
                 data,
@@ -612,6 +615,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 episodes,
                 seed,
                 threads,
+                generalization,
             };
             run_spec(JobSpec::Reproduce(job), cli.json, progress.as_ref())?;
         }

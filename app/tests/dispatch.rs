@@ -140,4 +140,18 @@ fn the_headless_dispatch_runs_the_whole_flow_and_prints_the_trail() {
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_studio")).args(["--headless", "--json", "audit", "--db"]).arg(&db).output().unwrap();
     let all: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(all.as_array().unwrap().len(), 8);
+    // The vision-language planner that ships proposes from the rendered start image; the
+    // whole flow runs on its plan.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_studio"))
+        .args(["--headless", "--json", "dispatch", "--scenario", "basic", "--seed", "1", "--planner", "vlm", "--operator", "olga", "--approve", "--audit"])
+        .arg(&db)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let plan = v["report"]["plan"].as_str().unwrap();
+    assert!(plan.parse::<dexdiff_core::PlanTuple>().is_ok(), "{plan}");
+    let ev: Vec<&str> = v["audit"].as_array().unwrap().iter().map(|e| e["event"].as_str().unwrap()).collect();
+    assert_eq!(&ev[..5], ["proposed", "previewed", "approved", "start-check", "dispatched"], "{ev:?}");
+    assert_eq!(v["audit"][0]["actor"], "planner:vlm");
 }

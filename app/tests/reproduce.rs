@@ -17,7 +17,7 @@ fn a_tiny_reproduce_writes_tables_consistent_with_its_episodes_and_resumes() {
     let args = [
         "--headless", "--json", "reproduce", "--out", &p("results"), "--data", &p("data"), "--runs", &p("runs"), "--scenario", "basic", "--scenario", "empty",
         "--method", "gcad", "--method", "bc", "--planner", "vlm", "--planner", "heuristic", "--preset", "tiny", "--steps", "20", "--collect-episodes", "3",
-        "--episodes", "2", "--threads", "2",
+        "--episodes", "2", "--threads", "2", "--generalization",
     ];
     let first = studio(&args);
     let report = &first;
@@ -58,6 +58,15 @@ fn a_tiny_reproduce_writes_tables_consistent_with_its_episodes_and_resumes() {
         assert!(img.width() > 400, "{png}");
     }
     assert!(dir.join("results/config.json").is_file());
+    // The generalization table: every method on each scene's variant beyond the training ranges.
+    let g = std::fs::read_to_string(dir.join("results/generalization.csv")).unwrap();
+    assert_eq!(g.lines().count(), 1 + 2 * 2, "{g}");
+    for l in g.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(format!("results/evals/vlm-{}-{}-ood.json", f[1], f[2]))).unwrap()).unwrap();
+        assert_eq!(eval["scenario"], format!("{}-ood", f[2]), "evaluated on the variant");
+        assert!(!f[9].is_empty(), "beside the in-distribution rate");
+    }
     // Resumable: a second run reuses every dataset, run and evaluation.
     let again = studio(&args);
     let stages = again["stages"].as_array().unwrap();

@@ -316,6 +316,25 @@ pub struct ScenarioSpec {
     #[serde(default)]
     pub reward: RewardSpec,
     pub cameras: Vec<CameraSpec>,
+    #[serde(default)]
+    pub lighting: Lighting,
+}
+
+/// The scene's light: the viewer's headlight and a directional sun (MuJoCo intensities 0..1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Lighting {
+    pub ambient: f64,
+    pub headlight: f64,
+    pub sun: f64,
+    /// Direction the sun shines along (world frame).
+    pub sun_dir: [f64; 3],
+}
+
+impl Default for Lighting {
+    fn default() -> Self {
+        Self { ambient: 0.35, headlight: 0.55, sun: 0.5, sun_dir: [-0.2, 0.1, -1.0] }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -83,14 +83,20 @@ pub struct EpisodeInfo {
     pub steps: usize,
     pub success: bool,
     /// D at the end of the horizon, before the close-and-lift routine.
+    #[serde(deserialize_with = "dexdiff_core::f64_or_nan")]
     pub distance_error: f64,
+    #[serde(deserialize_with = "dexdiff_core::f64_or_nan")]
     pub pos_error: f64,
+    #[serde(deserialize_with = "dexdiff_core::f64_or_nan")]
     pub rot_error: f64,
     /// How far the routine raised the object (m).
+    #[serde(deserialize_with = "dexdiff_core::f64_or_nan")]
     pub lift_height: f64,
     pub both_fingers: bool,
     /// Object tilt (rad from flat) at the end of the horizon.
+    #[serde(deserialize_with = "dexdiff_core::f64_or_nan")]
     pub object_tilt: f64,
+    #[serde(deserialize_with = "dexdiff_core::f64_or_nan")]
     pub episode_return: f64,
 }
 

@@ -1,6 +1,6 @@
 //! Randomized scene layouts for the planner's corpus: the table's edges and walls on any side
 //! of the object (the robot's corner of the table fixed), five object kinds with sizes and
-//! colours from ranges, distractors, camera jitter; and the careful oracle plan for each, the
+//! colours from ranges, distractors, lighting and camera jitter; and the careful oracle plan for each, the
 //! structure and direction a careful person would choose.
 //!
 //! The oracle's rules: a usable table edge within pushing reach beats a wall (push-to-edge is
@@ -219,6 +219,11 @@ pub fn random_layout(base: &ScenarioSpec, style: LayoutStyle, rng: &mut impl Rng
         let rgba = jitter(rng, colour, 0.05);
         s.walls.push(Wall { name: format!("distractor-{i}"), center: [x, y], size: [e, e, e], yaw_deg: rng.gen_range(0.0..90.0), friction: 0.3, rgba });
     }
+    // Lighting jitter: brighter and dimmer rooms, the sun from other directions.
+    s.lighting.ambient = (s.lighting.ambient + rng.gen_range(-0.08..0.08)).clamp(0.0, 1.0);
+    s.lighting.headlight = (s.lighting.headlight + rng.gen_range(-0.12..0.12)).clamp(0.0, 1.0);
+    s.lighting.sun = (s.lighting.sun + rng.gen_range(-0.15..0.15)).clamp(0.0, 1.0);
+    s.lighting.sun_dir = [rng.gen_range(-0.5..0.5), rng.gen_range(-0.5..0.5), -1.0];
     // Camera jitter.
     for c in s.cameras.iter_mut() {
         for k in 0..3 {

@@ -118,7 +118,7 @@ pub fn scene_xml(spec: &ScenarioSpec, obj: &ObjectParams) -> String {
   <visual>
     <global offwidth="1280" offheight="1280"/>
     <quality shadowsize="0" offsamples="0"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.55 0.55 0.55" specular="0.1 0.1 0.1"/>
+    <headlight ambient="{amb} {amb} {amb}" diffuse="{head} {head} {head}" specular="0.1 0.1 0.1"/>
   </visual>
   <asset>
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.78 0.84 0.92" rgb2="0.95 0.96 0.98" width="64" height="64"/>
@@ -126,8 +126,14 @@ pub fn scene_xml(spec: &ScenarioSpec, obj: &ObjectParams) -> String {
     <material name="floor" texture="floor" texrepeat="8 8"/>
   </asset>
   <worldbody>
-    <light name="sun" directional="true" pos="0.5 0 3" dir="-0.2 0.1 -1" castshadow="false" diffuse="0.5 0.5 0.5"/>
+    <light name="sun" directional="true" pos="0.5 0 3" dir="{dx} {dy} {dz}" castshadow="false" diffuse="{sun} {sun} {sun}"/>
 "#,
+        amb = spec.lighting.ambient,
+        head = spec.lighting.headlight,
+        sun = spec.lighting.sun,
+        dx = spec.lighting.sun_dir[0],
+        dy = spec.lighting.sun_dir[1],
+        dz = spec.lighting.sun_dir[2],
         name = spec.name,
         ts = spec.timestep,
         imp = spec.physics.impratio,

@@ -30,7 +30,7 @@ impl Default for DispatchSettings {
             operator: std::env::var("USER").unwrap_or_else(|_| "operator".into()),
             scenario: "basic".into(),
             seed: 1,
-            planner: "heuristic".into(),
+            planner: "vlm".into(),
             checkpoint: String::new(),
         }
     }
@@ -209,7 +209,7 @@ impl DispatchPanel {
             egui::ComboBox::from_id_salt("dispatch-planner")
                 .selected_text(&settings.planner)
                 .show_ui(ui, |ui| {
-                    for p in ["heuristic", "oracle"] {
+                    for p in ["vlm", "heuristic", "oracle"] {
                         ui.selectable_value(&mut settings.planner, p.to_string(), p);
                     }
                 })

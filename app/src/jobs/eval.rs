@@ -51,6 +51,7 @@ pub struct EvalReport {
     pub success_rate: f64,
     /// Wilson 95% interval of the success rate.
     pub ci95: (f64, f64),
+    #[serde(deserialize_with = "dexdiff_core::f64_or_nan")]
     pub mean_distance_error: f64,
     pub wall_time_s: f64,
     pub episodes_per_s: f64,

@@ -337,18 +337,9 @@ pub fn train_planner(job: &TrainPlannerJob, progress: &dyn Progress) -> anyhow::
     if let Some(s) = job.steps {
         cfg.train.steps = s;
     }
-    let size = cfg.vision.image_size;
-    let (train, val) = pooled_samples(&job.corpora, size, progress)?;
-    std::fs::create_dir_all(&job.out)?;
-    std::fs::write(job.out.join("job.json"), serde_json::to_string_pretty(job)?)?;
-    progress.start("train-planner", cfg.train.steps as u64);
-    let r = dexdiff_planner::vlm::train(&cfg, &train, &val, &job.out, |_, loss| {
-        progress.advance(1);
-        progress.set_message(&format!("loss {loss:.4}"));
-        !progress.cancelled()
-    })?;
-    progress.finish();
-    Ok(r)
+    training(job, &job.corpora, &job.out, cfg.vision.image_size, "train-planner", cfg.train.steps, progress, |train, val, on_step| {
+        dexdiff_planner::vlm::train(&cfg, train, val, &job.out, on_step)
+    })
 }
 
 pub fn finetune_planner(job: &FinetunePlannerJob, progress: &dyn Progress) -> anyhow::Result<dexdiff_planner::vlm::TrainReport> {
@@ -358,11 +349,31 @@ pub fn finetune_planner(job: &FinetunePlannerJob, progress: &dyn Progress) -> an
     };
     let base = if base.join("checkpoint/config.json").is_file() { base.join("checkpoint") } else { base };
     let size = VlmPlanner::load(&base)?.cfg.vision.image_size;
-    let (train, val) = pooled_samples(&job.corpora, size, progress)?;
-    std::fs::create_dir_all(&job.out)?;
-    std::fs::write(job.out.join("job.json"), serde_json::to_string_pretty(job)?)?;
-    progress.start("finetune-planner", job.options.steps as u64);
-    let r = dexdiff_planner::vlm::finetune(&base, &job.options, &train, &val, &job.out, |_, loss| {
+    training(job, &job.corpora, &job.out, size, "finetune-planner", job.options.steps, progress, |train, val, on_step| {
+        dexdiff_planner::vlm::finetune(&base, &job.options, train, val, &job.out, on_step)
+    })
+}
+
+type Samples = Vec<dexdiff_planner::vlm::Sample>;
+
+/// What both planner trainings share: the pooled splits, the job's config beside its output,
+/// and a progress bar over the steps with the loss, which cancels the training.
+#[allow(clippy::too_many_arguments)]
+fn training<J: Serialize>(
+    job: &J,
+    corpora: &[PathBuf],
+    out: &Path,
+    size: usize,
+    what: &str,
+    steps: usize,
+    progress: &dyn Progress,
+    f: impl FnOnce(&Samples, &Samples, &mut dyn FnMut(usize, f64) -> bool) -> anyhow::Result<dexdiff_planner::vlm::TrainReport>,
+) -> anyhow::Result<dexdiff_planner::vlm::TrainReport> {
+    let (train, val) = pooled_samples(corpora, size, progress)?;
+    std::fs::create_dir_all(out)?;
+    std::fs::write(out.join("job.json"), serde_json::to_string_pretty(job)?)?;
+    progress.start(what, steps as u64);
+    let r = f(&train, &val, &mut |_, loss| {
         progress.advance(1);
         progress.set_message(&format!("loss {loss:.4}"));
         !progress.cancelled()

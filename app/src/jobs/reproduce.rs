@@ -33,6 +33,16 @@ pub struct ReproduceJob {
     pub episodes: usize,
     pub seed: u64,
     pub threads: usize,
+    /// Also evaluate (first planner) on each scene's variant beyond the training ranges,
+    /// `assets/scenarios/generalization/<scene>.toml`, with the policies trained on the scene.
+    #[serde(default)]
+    pub generalization: bool,
+}
+
+/// The generalization variant of a built-in scene, if one ships.
+pub fn generalization_spec(scene: &str) -> Option<PathBuf> {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenarios/generalization").join(format!("{scene}.toml"));
+    p.is_file().then_some(p)
 }
 
 /// The paper's Table 1 (Finetuned-VLM + method): (distance error, success rate) per scene in
@@ -89,6 +99,8 @@ pub struct Cell {
 pub struct ReproduceReport {
     pub out: PathBuf,
     pub cells: Vec<Cell>,
+    /// The same, on the generalization variants (scenario = the base scene's name).
+    pub generalization: Vec<Cell>,
     pub stages: Vec<StageTime>,
     pub files: Vec<PathBuf>,
     /// Table 1's average success rate per method (first planner).
@@ -213,20 +225,50 @@ pub fn run(job: &ReproduceJob, progress: &dyn Progress) -> anyhow::Result<Reprod
         }
     }
     progress.finish();
-    // 3. Closed-loop evaluations.
+    // 3. Closed-loop evaluations, then (optionally) the generalization variants.
     let evals: Vec<(String, Method, String)> =
         job.planners.iter().flat_map(|p| job.scenarios.iter().flat_map(move |s| job.methods.iter().map(move |m| (p.clone(), *m, s.clone())))).collect();
-    progress.start("eval", evals.len() as u64);
+    let cells = evaluate(job, &evals, false, &mut stages, progress)?;
+    let generalization = if job.generalization {
+        let evals: Vec<_> = job.scenarios.iter().filter(|s| generalization_spec(s).is_some()).flat_map(|s| job.methods.iter().map(move |m| (job.planners[0].clone(), *m, s.clone()))).collect();
+        evaluate(job, &evals, true, &mut stages, progress)?
+    } else {
+        vec![]
+    };
+    // 4. Tables and plots.
+    let mut files = write_tables(job, &cells, &stages)?;
+    if !generalization.is_empty() {
+        files.extend(write_generalization(job, &cells, &generalization)?);
+    }
+    let first = &job.planners[0];
+    let averages = job
+        .methods
+        .iter()
+        .map(|m| {
+            let c: Vec<&Cell> = cells.iter().filter(|c| c.planner == *first && c.method == m.as_str()).collect();
+            (m.as_str().to_string(), c.iter().map(|c| c.success_rate).sum::<f64>() / c.len().max(1) as f64)
+        })
+        .collect();
+    Ok(ReproduceReport { out: job.out.clone(), cells, generalization, stages, files, averages })
+}
+
+/// Runs (or reuses) the closed-loop evaluations of (planner, method, scene); on the scene's
+/// generalization variant when `ood`.
+fn evaluate(job: &ReproduceJob, evals: &[(String, Method, String)], ood: bool, stages: &mut Vec<StageTime>, progress: &dyn Progress) -> anyhow::Result<Vec<Cell>> {
+    let quiet = CancelOnly(progress);
+    let tag = if ood { "-ood" } else { "" };
+    progress.start(if ood { "eval (generalization)" } else { "eval" }, evals.len() as u64);
     let mut cells = vec![];
-    for (planner, m, scene) in &evals {
-        let file = job.out.join("evals").join(format!("{planner}-{}-{scene}.json", m.as_str()));
+    for (planner, m, scene) in evals {
+        let file = job.out.join("evals").join(format!("{planner}-{}-{scene}{tag}.json", m.as_str()));
         let have = file.is_file();
-        let report: EvalReport = timed(&mut stages, "eval", format!("{planner} {} {scene}", m.as_str()), !have, || {
+        let scenario = if ood { generalization_spec(scene).expect("only scenes with a variant").display().to_string() } else { scene.clone() };
+        let report: EvalReport = timed(stages, "eval", format!("{planner} {} {scene}{tag}", m.as_str()), !have, || {
             if have {
                 return Ok(serde_json::from_str(&std::fs::read_to_string(&file)?)?);
             }
             let e = EvalJob {
-                scenario: scene.clone(),
+                scenario: scenario.clone(),
                 checkpoint: super::eval::checkpoint_dir(run_dir(job, scene, *m)),
                 episodes: job.episodes,
                 seed: job.seed,
@@ -261,18 +303,49 @@ pub fn run(job: &ReproduceJob, progress: &dyn Progress) -> anyhow::Result<Reprod
         }
     }
     progress.finish();
-    // 4. Tables and plots.
-    let files = write_tables(job, &cells, &stages)?;
+    Ok(cells)
+}
+
+fn write_generalization(job: &ReproduceJob, cells: &[Cell], ood: &[Cell]) -> anyhow::Result<Vec<PathBuf>> {
     let first = &job.planners[0];
-    let averages = job
-        .methods
-        .iter()
-        .map(|m| {
-            let c: Vec<&Cell> = cells.iter().filter(|c| c.planner == *first && c.method == m.as_str()).collect();
-            (m.as_str().to_string(), c.iter().map(|c| c.success_rate).sum::<f64>() / c.len().max(1) as f64)
-        })
-        .collect();
-    Ok(ReproduceReport { out: job.out.clone(), cells, stages, files, averages })
+    let mut md = format!("# Generalization: the policies on each scene's variant beyond the training ranges ({first} planner)
+
+`assets/scenarios/generalization/<scene>.toml`: object position ±0.05 m (training ±0.03), yaw ±20° (±10°), size ×0.85–1.15, mass ×0.7–1.5, friction ×0.7–1.3, gripper start ±0.05 m (±0.03). {} episodes per cell.
+
+| method | scene | SR (Wilson 95%) | in distribution | D | D in distribution |\n|---|---|---|---|---|---|\n", job.episodes);
+    let mut csv = String::from("planner,method,scenario,episodes,successes,success_rate,ci_low,ci_high,mean_distance_error,in_distribution_success_rate\n");
+    for c in ood {
+        let base = cells.iter().find(|b| b.planner == c.planner && b.method == c.method && b.scenario == c.scenario);
+        writeln!(
+            md,
+            "| {} | {} | {} {} | {} | {:.3} | {} |",
+            c.method,
+            c.scenario,
+            pct(c.success_rate),
+            ci(c.ci95),
+            base.map(|b| pct(b.success_rate)).unwrap_or_else(|| "-".into()),
+            c.mean_distance_error,
+            base.map(|b| format!("{:.3}", b.mean_distance_error)).unwrap_or_else(|| "-".into())
+        )?;
+        writeln!(
+            csv,
+            "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{}",
+            c.planner,
+            c.method,
+            c.scenario,
+            c.episodes,
+            c.successes,
+            c.success_rate,
+            c.ci95.0,
+            c.ci95.1,
+            c.mean_distance_error,
+            base.map(|b| format!("{:.4}", b.success_rate)).unwrap_or_default()
+        )?;
+    }
+    let files = vec![job.out.join("generalization.md"), job.out.join("generalization.csv")];
+    std::fs::write(&files[0], md)?;
+    std::fs::write(&files[1], csv)?;
+    Ok(files)
 }
 
 fn pct(x: f64) -> String {
@@ -296,7 +369,7 @@ fn write_tables(job: &ReproduceJob, cells: &[Cell], stages: &[StageTime]) -> any
     let mut md = String::new();
     let mut csv = String::from("planner,method,scenario,episodes,successes,success_rate,ci_low,ci_high,mean_distance_error,paper_success_rate,paper_distance_error\n");
     writeln!(md, "# Table 1: closed-loop success with the {first} planner\n")?;
-    writeln!(md, "{} episodes per cell, seed {}, preset `{}`. Success rate (SR) with its Wilson 95% interval; D = our distance error (m, goal grasp pose vs gripper at the end of the horizon; the paper's Dist. E is on another scale, shown for reference). Paper numbers in parentheses.\n", job.episodes, job.seed, job.preset)?;
+    writeln!(md, "{} episodes per cell, seed {}, preset `{}`. Success rate (SR) with its Wilson 95% interval; D = 25·ΔT + 4·ΔR (ΔT m, ΔR rad) between the gripper and the goal grasp pose at the end of the horizon, the paper's α₁ = 25, α₂ = 4 (the paper prints it negated, as a reward). Paper numbers in parentheses.\n", job.episodes, job.seed, job.preset)?;
     let mut header = String::from("| method |");
     let mut rule = String::from("|---|");
     for s in &job.scenarios {
@@ -378,7 +451,7 @@ fn write_tables(job: &ReproduceJob, cells: &[Cell], stages: &[StageTime]) -> any
         job.methods.iter().map(|m| (m.as_str().to_string(), job.scenarios.iter().map(|s| cell(first, *m, s).map(f).unwrap_or(0.0)).collect())).collect()
     };
     super::plots::bar_chart(&files[5], &format!("success rate ({first} planner)"), &job.scenarios, &series(&|c| c.success_rate), Some(1.0))?;
-    super::plots::bar_chart(&files[6], &format!("distance error D, m ({first} planner)"), &job.scenarios, &series(&|c| if c.mean_distance_error.is_finite() { c.mean_distance_error } else { 0.0 }), None)?;
+    super::plots::bar_chart(&files[6], &format!("distance error D = 25·ΔT + 4·ΔR ({first} planner)"), &job.scenarios, &series(&|c| if c.mean_distance_error.is_finite() { c.mean_distance_error } else { 0.0 }), None)?;
     Ok(files)
 }
 

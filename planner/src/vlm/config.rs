@@ -114,14 +114,18 @@ impl VlmConfig {
         c.vision = VisionConfig { image_size: 32, patch: 8, dim: 32, layers: 1, heads: 2, mlp: 64 };
         c.query = QueryConfig { queries: 4, layers: 1, heads: 2, mlp: 64 };
         c.decoder = DecoderConfig { dim: 32, layers: 1, heads: 2, mlp: 64, max_text: 32 };
-        c.train.steps = 200;
-        c.train.batch_size = 8;
-        c.train.warmup_steps = 20;
-        c.train.val_images = 8;
-        c.train.dropout = 0.0;
-        c.train.weight_decay = 0.01;
-        c.train.augment_shift = 0;
-        c.train.augment_brightness = 0.0;
+        c.train = VlmTrainConfig {
+            steps: 200,
+            batch_size: 8,
+            lr: 1e-3,
+            warmup_steps: 20,
+            weight_decay: 0.01,
+            grad_clip: 1.0,
+            dropout: 0.0,
+            val_images: 8,
+            augment_shift: 0,
+            augment_brightness: 0.0,
+        };
         c
     }
 
