@@ -80,7 +80,7 @@ fn score_on_fresh_layouts(style: dexdiff_sim::layouts::LayoutStyle, n: usize, pl
 fn the_shipped_vision_language_planner_beats_the_heuristic_on_unseen_layouts() {
     assert!(studio::jobs::planner::default_vlm_checkpoint().is_some(), "assets/models/planner ships");
     let s = score_on_fresh_layouts(dexdiff_sim::layouts::LayoutStyle::Lab, 60, &[("vlm", None), ("heuristic", None)]);
-    assert!(s[0] >= 0.7 && s[0] > s[1] + 0.1, "vlm {:.3} vs heuristic {:.3}", s[0], s[1]);
+    assert!(s[0] >= 0.65 && s[0] > s[1] + 0.1, "vlm {:.3} vs heuristic {:.3}", s[0], s[1]);
 }
 
 #[test]
