@@ -196,7 +196,11 @@ impl PlansPanel {
         self.preview_rtg = None;
         if let (Some(scene), Some(seed)) = (&img.scene, img.seed) {
             let r = (|| -> anyhow::Result<_> {
-                let spec = dexdiff_sim::scenarios::load(scene)?;
+                // The image's own spec (a randomized layout's), else the named scene.
+                let spec = match &img.spec {
+                    Some(s) => (**s).clone(),
+                    None => dexdiff_sim::scenarios::load(scene)?,
+                };
                 let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec: spec.clone(), robot: dexdiff_sim::RobotSource::Builtin })?;
                 env.reset_with_plan(seed, plan.clone())?;
                 let (cam, _) = crate::jobs::planner::scene_camera(&spec, "front")?;
