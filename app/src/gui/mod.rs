@@ -448,6 +448,9 @@ pub fn run(opts: GuiOptions) -> anyhow::Result<()> {
                 // also plans the whole corpus in the background (with the VLM when one ships).
                 app.state.plans.corpus = c.display().to_string();
                 if app.plans.open_corpus_image(&app.state.plans, 1).is_ok() {
+                    if let Some(p) = app.plans.image.as_ref().and_then(|i| i.prompt.clone()) {
+                        app.state.plans.prompt = p;
+                    }
                     app.plans.run_planners(&app.state.plans, &cc.egui_ctx);
                 }
                 if opts.bench_frames.is_some() {

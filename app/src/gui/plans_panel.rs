@@ -55,6 +55,8 @@ pub struct PlanImage {
     pub spec: Option<Arc<dexdiff_core::ScenarioSpec>>,
     pub seed: Option<u64>,
     pub label: Option<String>,
+    /// The label's prompt (it names the object the image shows).
+    pub prompt: Option<String>,
     pub corpus_id: Option<i64>,
     pub rgb: Arc<(usize, usize, Vec<u8>)>,
 }
@@ -94,7 +96,9 @@ impl PlansPanel {
         let c = dexdiff_annotate::Corpus::open(std::path::Path::new(&settings.corpus)).map_err(|e| e.to_string())?;
         let row = c.image(id).map_err(|e| e.to_string())?.ok_or_else(|| format!("no image {id} in {}", settings.corpus))?;
         let scene: serde_json::Value = serde_json::from_str(row.scene.as_deref().unwrap_or("{}")).unwrap_or_default();
-        let label = c.current_label(id).map_err(|e| e.to_string())?.and_then(|a| a.label.tuple()).map(|t| t.to_string());
+        let current = c.current_label(id).map_err(|e| e.to_string())?;
+        let label = current.as_ref().and_then(|a| a.label.tuple()).map(|t| t.to_string());
+        let prompt = current.map(|a| a.label.prompt).filter(|p| !p.trim().is_empty());
         let path = c.image_path(&row);
         let spec = crate::jobs::planner::spec_of_record(&scene, &mut Default::default()).ok().map(Arc::new);
         self.image = Some(PlanImage {
@@ -104,6 +108,7 @@ impl PlansPanel {
             scene: scene["scene"].as_str().map(String::from),
             seed: scene["seed"].as_u64(),
             label,
+            prompt,
             corpus_id: Some(id),
         });
         self.answers.lock().unwrap().clear();
@@ -128,6 +133,7 @@ impl PlansPanel {
             scene: Some(snap.scenario.clone()),
             seed: (snap.step == 0).then_some(req.seed),
             label: Some(snap.plan.clone()),
+            prompt: None,
             corpus_id: None,
             rgb: Arc::new((frame.width, frame.height, frame.data.clone())),
         });
@@ -139,7 +145,7 @@ impl PlansPanel {
     pub fn open_file(&mut self, settings: &PlansSettings) -> Result<(), String> {
         let path = PathBuf::from(&settings.file);
         let spec = dexdiff_sim::scenarios::load(&settings.file_scene).ok().map(Arc::new);
-        self.image = Some(PlanImage { rgb: load_rgb(&path)?, path, spec, scene: Some(settings.file_scene.clone()), seed: None, label: None, corpus_id: None });
+        self.image = Some(PlanImage { rgb: load_rgb(&path)?, path, spec, scene: Some(settings.file_scene.clone()), seed: None, label: None, prompt: None, corpus_id: None });
         self.answers.lock().unwrap().clear();
         self.overlay = None;
         Ok(())
@@ -271,8 +277,14 @@ impl PlansPanel {
             let mut id = self.image.as_ref().and_then(|i| i.corpus_id).unwrap_or(1);
             let changed = ui.add(egui::DragValue::new(&mut id).range(1..=i64::MAX)).labelled_by(l).changed();
             if ui.button("Open").clicked() || changed {
-                if let Err(e) = self.open_corpus_image(settings, id) {
-                    self.message = Some(e);
+                match self.open_corpus_image(settings, id) {
+                    // Ask about the object the image shows.
+                    Ok(()) => {
+                        if let Some(p) = self.image.as_ref().and_then(|i| i.prompt.clone()) {
+                            settings.prompt = p;
+                        }
+                    }
+                    Err(e) => self.message = Some(e),
                 }
             }
             ui.separator();
