@@ -123,7 +123,14 @@ impl ReviewState {
         use ReviewState::*;
         matches!(
             (self, to),
-            (Todo, Draft) | (Draft, Draft) | (Submitted, Draft) | (Rejected, Draft) | (Draft, Submitted) | (Submitted, Accepted) | (Submitted, Rejected) | (Accepted, Submitted)
+            (Todo, Draft)
+                | (Draft, Draft)
+                | (Submitted, Draft)
+                | (Rejected, Draft)
+                | (Draft, Submitted)
+                | (Submitted, Accepted)
+                | (Submitted, Rejected)
+                | (Accepted, Submitted)
         )
     }
 }

@@ -581,7 +581,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 *decoding = if beam > 1 { dexdiff_planner::vlm::Decoding::Beam(beam) } else { dexdiff_planner::vlm::Decoding::Greedy };
             }
             let spec = dexdiff_sim::scenarios::load(&scenario)?;
-            let object = dexdiff_planner::heuristic::object_of_prompt(&prompt).ok_or_else(|| anyhow::anyhow!("the prompt '{prompt}' names no object (ask 'How to grasp the book?')"))?;
+            let object = dexdiff_planner::heuristic::object_of_prompt(&prompt)
+                .ok_or_else(|| anyhow::anyhow!("the prompt '{prompt}' names no object (ask 'How to grasp the book?')"))?;
             let img = image::open(&image).map_err(|e| anyhow::anyhow!("{}: {e}", image.display()))?.to_rgb8();
             let out = p.plan(&spec, &camera, img.width() as usize, img.height() as usize, img.as_raw(), &object)?;
             if cli.json {
@@ -595,12 +596,31 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 if p.name() == "heuristic" {
                     let (h, _) = jobs::planner::plan_image(&image, &scenario, &camera, &prompt)?;
                     for r in &h.readings {
-                        println!("  {:>5}: {}", r.direction.to_string(), r.structure.map(|s| format!("{s} at {:.3} m", r.distance.unwrap_or(0.0))).unwrap_or_else(|| "nothing within reach".into()));
+                        println!(
+                            "  {:>5}: {}",
+                            r.direction.to_string(),
+                            r.structure.map(|s| format!("{s} at {:.3} m", r.distance.unwrap_or(0.0))).unwrap_or_else(|| "nothing within reach".into())
+                        );
                     }
                 }
             }
         }
-        Job::Reproduce { out, data, runs, scenarios, methods, planners, planner_checkpoint, preset, steps, collect_episodes, episodes, seed, threads, generalization } => {
+        Job::Reproduce {
+            out,
+            data,
+            runs,
+            scenarios,
+            methods,
+            planners,
+            planner_checkpoint,
+            preset,
+            steps,
+            collect_episodes,
+            episodes,
+            seed,
+            threads,
+            generalization,
+        } => {
             let job = jobs::reproduce::ReproduceJob {
                 out,
                 data,
@@ -623,7 +643,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             run_spec(JobSpec::TrainPlanner(jobs::planner::TrainPlannerJob { corpora, out, preset, steps, seed }), cli.json, progress.as_ref())?;
         }
         Job::FinetunePlanner { corpora, base, out, rank, alpha, steps, batch_size, lr, seed } => {
-            let options = dexdiff_planner::vlm::FinetuneOptions { lora: dexdiff_planner::vlm::LoraConfig { rank, alpha }, steps, batch_size, lr, seed, val_images: 200 };
+            let options =
+                dexdiff_planner::vlm::FinetuneOptions { lora: dexdiff_planner::vlm::LoraConfig { rank, alpha }, steps, batch_size, lr, seed, val_images: 200 };
             run_spec(JobSpec::FinetunePlanner(jobs::planner::FinetunePlannerJob { corpora, base, out, options }), cli.json, progress.as_ref())?;
         }
         Job::EvalPlanner { corpus, planner, checkpoint, split, limit, out } => {
@@ -645,7 +666,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     job.seed,
                     r.plan,
                     r.stage,
-                    r.result.as_ref().map(|x| format!(" (success={:?}, D {:.3}, {} actions)", x.success, x.distance_error, x.steps)).unwrap_or_else(|| " (not approved: rerun with --approve)".into()),
+                    r.result
+                        .as_ref()
+                        .map(|x| format!(" (success={:?}, D {:.3}, {} actions)", x.success, x.distance_error, x.steps))
+                        .unwrap_or_else(|| " (not approved: rerun with --approve)".into()),
                     audit.display()
                 );
             }
@@ -736,8 +760,19 @@ fn open_window(w: WindowArgs) -> anyhow::Result<()> {
         .and_then(|(a, b)| Some([a.parse::<f32>().ok()?, b.parse::<f32>().ok()?]))
         .filter(|[a, b]| *a >= 400.0 && *b >= 300.0)
         .ok_or_else(|| anyhow::anyhow!("--window takes WIDTHxHEIGHT (at least 400x300), e.g. 1500x950"))?;
-    let rollout = scenario.map(|scenario| RolloutRequest { scenario, seed: w.seed, controller, checkpoint: checkpoint.clone(), target_return: None, plan: None });
-    gui::run(gui::GuiOptions { rollout, play: w.play, screenshot: w.screenshot, panel, rrd: w.rrd, bench_frames: w.bench_frames, corpus: w.corpus, glow, window })
+    let rollout =
+        scenario.map(|scenario| RolloutRequest { scenario, seed: w.seed, controller, checkpoint: checkpoint.clone(), target_return: None, plan: None });
+    gui::run(gui::GuiOptions {
+        rollout,
+        play: w.play,
+        screenshot: w.screenshot,
+        panel,
+        rrd: w.rrd,
+        bench_frames: w.bench_frames,
+        corpus: w.corpus,
+        glow,
+        window,
+    })
 }
 
 /// Runs a job and prints its one-line summary (or its report as JSON).

@@ -45,10 +45,19 @@ fn nothing_is_dispatched_without_an_approval_of_what_was_previewed() {
     assert_eq!(flow.approve(&log, " ", &plan_hash, &preview_hash), Err(FlowError::NoOperator));
     assert_eq!(flow.stage, Stage::Previewed);
     // An edited plan needs a new preview: the old approval hashes no longer fit.
-    flow.edit(&log, "ann", PlanTuple::new(Direction::Left, "book", Structure::Wall), "Push the book to the left against the wall, and grasp it from the right.".into()).unwrap();
+    flow.edit(
+        &log,
+        "ann",
+        PlanTuple::new(Direction::Left, "book", Structure::Wall),
+        "Push the book to the left against the wall, and grasp it from the right.".into(),
+    )
+    .unwrap();
     assert!(matches!(flow.approve(&log, "ann", &plan_hash, &preview_hash), Err(FlowError::WrongStage { stage: Stage::Proposed, .. })));
     let p2 = flow.preview(&log, "ann").unwrap().clone();
-    assert!(matches!(flow.approve(&log, "ann", &plan_hash, &p2.hash()), Err(FlowError::PlanChanged { .. })), "approving the plan seen before the edit is refused");
+    assert!(
+        matches!(flow.approve(&log, "ann", &plan_hash, &p2.hash()), Err(FlowError::PlanChanged { .. })),
+        "approving the plan seen before the edit is refused"
+    );
     flow.approve(&log, "ann", &flow.request.hash(), &p2.hash()).unwrap();
     assert_eq!(flow.stage, Stage::Approved);
     // A rejected flow cannot be approved or dispatched.
@@ -122,7 +131,21 @@ fn the_headless_dispatch_runs_the_whole_flow_and_prints_the_trail() {
     let _ = std::fs::remove_dir_all(&dir);
     let db = dir.join("audit.sqlite");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_studio"))
-        .args(["--headless", "--json", "dispatch", "--scenario", "empty", "--seed", "3", "--planner", "heuristic", "--operator", "olga", "--approve", "--audit"])
+        .args([
+            "--headless",
+            "--json",
+            "dispatch",
+            "--scenario",
+            "empty",
+            "--seed",
+            "3",
+            "--planner",
+            "heuristic",
+            "--operator",
+            "olga",
+            "--approve",
+            "--audit",
+        ])
         .arg(&db)
         .output()
         .unwrap();
@@ -133,7 +156,11 @@ fn the_headless_dispatch_runs_the_whole_flow_and_prints_the_trail() {
     let ev: Vec<&str> = v["audit"].as_array().unwrap().iter().map(|e| e["event"].as_str().unwrap()).collect();
     assert_eq!(ev, ["proposed", "previewed", "approved", "start-check", "dispatched", "done"]);
     // Without --approve it stops after the preview, and nothing is dispatched.
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_studio")).args(["--headless", "--json", "dispatch", "--scenario", "empty", "--seed", "3", "--planner", "oracle", "--operator", "olga", "--audit"]).arg(&db).output().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_studio"))
+        .args(["--headless", "--json", "dispatch", "--scenario", "empty", "--seed", "3", "--planner", "oracle", "--operator", "olga", "--audit"])
+        .arg(&db)
+        .output()
+        .unwrap();
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["report"]["stage"], "previewed");
     assert!(v["audit"].as_array().unwrap().iter().all(|e| e["event"] != "dispatched"));

@@ -37,7 +37,8 @@ fn shards_merge_into_the_unsharded_report_and_the_heuristic_plans_each_episode()
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("in two shards"));
     assert!(Path::new(&p("whole.config.json")).exists(), "the config is written beside the report");
     // The vision-language planner that ships plans each episode from its start image too.
-    let vlm = studio(&["--headless", "--json", "eval", "--scenario", "basic", "--checkpoint", &p("run"), "--episodes", "2", "--threads", "1", "--planner", "vlm"]);
+    let vlm =
+        studio(&["--headless", "--json", "eval", "--scenario", "basic", "--checkpoint", &p("run"), "--episodes", "2", "--threads", "1", "--planner", "vlm"]);
     assert_eq!(vlm["planner"], "vlm");
     for e in vlm["episodes"].as_array().unwrap() {
         let plan = e["plan"].as_str().unwrap();

@@ -284,7 +284,8 @@ fn the_window_under_xvfb_shows_the_rendered_scene_and_the_jobs_panel() {
     let (img, w, h) = window_screenshot("rollout", &["--scenario", "basic", "--seed", "1"]);
     assert!(w >= 800 && h >= 560, "{w}×{h}");
     let px = |x: usize, y: usize| &img[4 * (y * w + x)..4 * (y * w + x) + 3];
-    let distinct: std::collections::HashSet<[u8; 3]> = (0..h).step_by(7).flat_map(|y| (0..w).step_by(7).map(move |x| (x, y))).map(|(x, y)| [px(x, y)[0], px(x, y)[1], px(x, y)[2]]).collect();
+    let distinct: std::collections::HashSet<[u8; 3]> =
+        (0..h).step_by(7).flat_map(|y| (0..w).step_by(7).map(move |x| (x, y))).map(|(x, y)| [px(x, y)[0], px(x, y)[1], px(x, y)[2]]).collect();
     assert!(distinct.len() > 200, "a real rendering, not a blank window ({} colours)", distinct.len());
     // The viewport shows the scene: the red book and the wooden table, from MuJoCo's renderer.
     let count = |f: &dyn Fn(&[u8]) -> bool| (0..h).flat_map(|y| (0..w).map(move |x| (x, y))).filter(|&(x, y)| f(px(x, y))).count();
@@ -294,7 +295,8 @@ fn the_window_under_xvfb_shows_the_rendered_scene_and_the_jobs_panel() {
     assert!(table > 20_000, "table pixels: {table}");
 
     let (img, w, h) = window_screenshot("jobs", &["--panel", "jobs"]);
-    let distinct: std::collections::HashSet<&[u8]> = (0..h).step_by(5).flat_map(|y| (0..w).step_by(5).map(move |x| (x, y))).map(|(x, y)| &img[4 * (y * w + x)..4 * (y * w + x) + 3]).collect();
+    let distinct: std::collections::HashSet<&[u8]> =
+        (0..h).step_by(5).flat_map(|y| (0..w).step_by(5).map(move |x| (x, y))).map(|(x, y)| &img[4 * (y * w + x)..4 * (y * w + x) + 3]).collect();
     assert!(distinct.len() > 20, "the jobs panel is drawn ({} colours)", distinct.len());
 }
 
@@ -355,7 +357,9 @@ fn an_annotator_labels_submits_undoes_and_goes_on_with_keys_only() {
     // Image 2: 1 = left, W = wall; undo takes it back, redo restores it.
     press(&mut h, egui::Key::Num1);
     press(&mut h, egui::Key::W);
-    let tuple = |h: &Harness<'_, App>, img| app(h).annotate.session.as_ref().unwrap().corpus.human_label(img).unwrap().and_then(|l| l.label.tuple()).map(|t| t.to_string());
+    let tuple = |h: &Harness<'_, App>, img| {
+        app(h).annotate.session.as_ref().unwrap().corpus.human_label(img).unwrap().and_then(|l| l.label.tuple()).map(|t| t.to_string())
+    };
     assert_eq!(tuple(&h, b).as_deref(), Some("left<book, wall>"));
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
     h.run_steps(2);
@@ -460,7 +464,9 @@ fn an_operator_previews_approves_dispatches_and_stops_a_plan() {
     assert_eq!(stage(&h), studio::dispatch::Stage::Proposed);
     // Dispatch is not offered before an approval.
     h.get_by_label("Preview in sim").click();
-    wait_for(&mut h, "the preview", 60, |a| a.dispatch.queue[0].busy.lock().unwrap().is_none() && a.dispatch.queue[0].flow.try_lock().is_ok_and(|f| f.stage == studio::dispatch::Stage::Previewed));
+    wait_for(&mut h, "the preview", 60, |a| {
+        a.dispatch.queue[0].busy.lock().unwrap().is_none() && a.dispatch.queue[0].flow.try_lock().is_ok_and(|f| f.stage == studio::dispatch::Stage::Previewed)
+    });
     // The preview replays in the Rollout viewport: the same episode, re-run deterministically.
     let preview = app(&h).dispatch.queue[0].flow.lock().unwrap().preview.clone().unwrap();
     h.get_by_label("Replay preview in the viewport").click();
@@ -538,9 +544,8 @@ fn the_plans_panel_runs_both_planners_and_opens_a_disagreement() {
     studio::jobs::corpus::render(&job, &studio::jobs::Silent).unwrap();
     // Image 1 with a plan (a "nothing in reach" label has no tuple to click).
     let corpus = dexdiff_annotate::Corpus::open(&dir).unwrap();
-    let (first_id, label) = (1..=16)
-        .find_map(|id| corpus.current_label(id).unwrap().and_then(|a| a.label.tuple()).map(|t| (id, t)))
-        .expect("some layout has a plan");
+    let (first_id, label) =
+        (1..=16).find_map(|id| corpus.current_label(id).unwrap().and_then(|a| a.label.tuple()).map(|t| (id, t))).expect("some layout has a plan");
     let mut st = StudioState::default();
     st.panel = Panel::Plans;
     st.plans.corpus = dir.display().to_string();

@@ -60,7 +60,16 @@ fn score_on_fresh_layouts(style: dexdiff_sim::layouts::LayoutStyle, n: usize, pl
     use studio::jobs::planner::{eval_planner, EvalPlannerJob};
     let dir = std::env::temp_dir().join(format!("dexdiff-layouts-{style:?}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let job = studio::jobs::corpus::RenderJob { out: dir.clone(), n, scenarios: vec!["basic".into()], size: 224, camera: "front".into(), seed: 97, threads: 2, layouts: Some(style) };
+    let job = studio::jobs::corpus::RenderJob {
+        out: dir.clone(),
+        n,
+        scenarios: vec!["basic".into()],
+        size: 224,
+        camera: "front".into(),
+        seed: 97,
+        threads: 2,
+        layouts: Some(style),
+    };
     studio::jobs::corpus::render(&job, &studio::jobs::Silent).unwrap();
     let scores = planners
         .iter()

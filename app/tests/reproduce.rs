@@ -15,9 +15,38 @@ fn a_tiny_reproduce_writes_tables_consistent_with_its_episodes_and_resumes() {
     let _ = std::fs::remove_dir_all(&dir);
     let p = |x: &str| dir.join(x).display().to_string();
     let args = [
-        "--headless", "--json", "reproduce", "--out", &p("results"), "--data", &p("data"), "--runs", &p("runs"), "--scenario", "basic", "--scenario", "empty",
-        "--method", "gcad", "--method", "bc", "--planner", "vlm", "--planner", "heuristic", "--preset", "tiny", "--steps", "20", "--collect-episodes", "3",
-        "--episodes", "2", "--threads", "2", "--generalization",
+        "--headless",
+        "--json",
+        "reproduce",
+        "--out",
+        &p("results"),
+        "--data",
+        &p("data"),
+        "--runs",
+        &p("runs"),
+        "--scenario",
+        "basic",
+        "--scenario",
+        "empty",
+        "--method",
+        "gcad",
+        "--method",
+        "bc",
+        "--planner",
+        "vlm",
+        "--planner",
+        "heuristic",
+        "--preset",
+        "tiny",
+        "--steps",
+        "20",
+        "--collect-episodes",
+        "3",
+        "--episodes",
+        "2",
+        "--threads",
+        "2",
+        "--generalization",
     ];
     let first = studio(&args);
     let report = &first;
@@ -28,7 +57,8 @@ fn a_tiny_reproduce_writes_tables_consistent_with_its_episodes_and_resumes() {
     assert_eq!(rows.len(), 4, "{csv}");
     for r in &rows {
         assert_eq!(r[0], "vlm", "Table 1 is the first planner's");
-        let eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(format!("results/evals/vlm-{}-{}.json", r[1], r[2]))).unwrap()).unwrap();
+        let eval: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(format!("results/evals/vlm-{}-{}.json", r[1], r[2]))).unwrap()).unwrap();
         let eps = eval["episodes"].as_array().unwrap();
         let k = eps.iter().filter(|e| e["success"] == true).count();
         assert_eq!(r[3].parse::<usize>().unwrap(), eps.len());
@@ -44,7 +74,8 @@ fn a_tiny_reproduce_writes_tables_consistent_with_its_episodes_and_resumes() {
         let f: Vec<&str> = l.split(',').collect();
         let mut k = 0;
         for scene in ["basic", "empty"] {
-            let eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(format!("results/evals/{}-{}-{scene}.json", f[0], f[1]))).unwrap()).unwrap();
+            let eval: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(dir.join(format!("results/evals/{}-{}-{scene}.json", f[0], f[1]))).unwrap()).unwrap();
             k += eval["episodes"].as_array().unwrap().iter().filter(|e| e["success"] == true).count();
         }
         assert_eq!(f[2].parse::<usize>().unwrap(), k, "{l}");
@@ -63,7 +94,8 @@ fn a_tiny_reproduce_writes_tables_consistent_with_its_episodes_and_resumes() {
     assert_eq!(g.lines().count(), 1 + 2 * 2, "{g}");
     for l in g.lines().skip(1) {
         let f: Vec<&str> = l.split(',').collect();
-        let eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(format!("results/evals/vlm-{}-{}-ood.json", f[1], f[2]))).unwrap()).unwrap();
+        let eval: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(format!("results/evals/vlm-{}-{}-ood.json", f[1], f[2]))).unwrap()).unwrap();
         assert_eq!(eval["scenario"], format!("{}-ood", f[2]), "evaluated on the variant");
         assert!(!f[9].is_empty(), "beside the in-distribution rate");
     }

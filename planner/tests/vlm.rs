@@ -29,7 +29,12 @@ fn scene(size: usize, right: bool) -> Vec<u8> {
 fn samples(size: usize, swap: bool) -> Vec<Sample> {
     [(true, RIGHT), (false, WALL)]
         .iter()
-        .map(|&(right, answer)| Sample { image: scene(size, right ^ swap), prompt: "How to grasp the book?".into(), answer: answer.into(), object: "book".into() })
+        .map(|&(right, answer)| Sample {
+            image: scene(size, right ^ swap),
+            prompt: "How to grasp the book?".into(),
+            answer: answer.into(),
+            object: "book".into(),
+        })
         .collect()
 }
 
@@ -100,10 +105,12 @@ fn learns_to_answer_from_the_image_saves_loads_and_refuses_a_wrong_checkpoint() 
     }
     // A larger image is resized to the planner's input.
     let small = scene(s, true);
-    let big: Vec<u8> = (0..16 * s * s).flat_map(|i| {
-        let (y, x) = (i / (4 * s) / 4, i % (4 * s) / 4);
-        small[3 * (y * s + x)..3 * (y * s + x) + 3].to_vec()
-    }).collect();
+    let big: Vec<u8> = (0..16 * s * s)
+        .flat_map(|i| {
+            let (y, x) = (i / (4 * s) / 4, i % (4 * s) / 4);
+            small[3 * (y * s + x)..3 * (y * s + x) + 3].to_vec()
+        })
+        .collect();
     assert_eq!(p.plan(&Rgb { width: 4 * s, height: 4 * s, data: &big }, "How to grasp the book?", Decoding::Greedy).unwrap().sentence, RIGHT);
 
     // A config whose sizes differ from the weights is refused with what was expected.
@@ -135,8 +142,6 @@ fn learns_to_answer_from_the_image_saves_loads_and_refuses_a_wrong_checkpoint() 
     assert!(vlm::finetune(&tc, &opts, &swapped, &[], &dir.join("again"), |_, _| true).is_err());
     let _ = std::fs::remove_dir_all(&dir);
 }
-
-
 
 #[test]
 fn augmentation_shifts_and_rescales_without_changing_the_size() {

@@ -3,9 +3,9 @@
 //! Decision Transformer.
 
 use crate::config::{Method, PolicyConfig};
-use dexdiff_nn::{add_broadcast_param, additive_mask, linear, mish, sinusoidal, Attention, Conv1dP, Ctx, Ffn, LayerNorm, Linear};
 use candle_core::{Device, Module, Result, Tensor};
 use candle_nn::{GroupNorm, VarBuilder};
+use dexdiff_nn::{add_broadcast_param, additive_mask, linear, mish, sinusoidal, Attention, Conv1dP, Ctx, Ffn, LayerNorm, Linear};
 
 /// Pre-LN decoder layer: causal self-attention, cross-attention to the condition memory, FFN.
 struct DecoderLayer {

@@ -113,10 +113,15 @@ pub fn readings(spec: &ScenarioSpec) -> Vec<SideReading> {
         let a = world_axis(&cam, d);
         let face = half_extent(spec, &a);
         // Table edge along a (axis-aligned table).
-        let edge = [(t.center[0] + t.size[0] / 2.0 - p.x) / a.x, (t.center[0] - t.size[0] / 2.0 - p.x) / a.x, (t.center[1] + t.size[1] / 2.0 - p.y) / a.y, (t.center[1] - t.size[1] / 2.0 - p.y) / a.y]
-            .into_iter()
-            .filter(|s| s.is_finite() && *s > 0.0)
-            .fold(f64::INFINITY, f64::min);
+        let edge = [
+            (t.center[0] + t.size[0] / 2.0 - p.x) / a.x,
+            (t.center[0] - t.size[0] / 2.0 - p.x) / a.x,
+            (t.center[1] + t.size[1] / 2.0 - p.y) / a.y,
+            (t.center[1] - t.size[1] / 2.0 - p.y) / a.y,
+        ]
+        .into_iter()
+        .filter(|s| s.is_finite() && *s > 0.0)
+        .fold(f64::INFINITY, f64::min);
         // Walls (not distractors) crossed by the ray from the object's centre along a.
         let mut wall = f64::INFINITY;
         for w in spec.walls.iter().filter(|w| !w.name.starts_with("distractor")) {
@@ -204,9 +209,30 @@ pub fn random_layout(base: &ScenarioSpec, style: LayoutStyle, rng: &mut impl Rng
         let rgba = jitter(rng, wall_rgb, 0.05);
         let w = match side {
             // Size is the box's extent along x and y: a front wall is thin in x.
-            Direction::Front => Wall { name: format!("wall-{i}"), center: [px + hx + g + t / 2.0, py], size: [t, uniform(rng, [0.45, 0.6]), wall_h], yaw_deg: 0.0, friction: 0.3, rgba },
-            Direction::Left => Wall { name: format!("wall-{i}"), center: [px, py - hy - g - t / 2.0], size: [uniform(rng, [0.45, 0.6]), t, wall_h], yaw_deg: 0.0, friction: 0.3, rgba },
-            _ => Wall { name: format!("wall-{i}"), center: [px, py + hy + g + t / 2.0], size: [uniform(rng, [0.45, 0.6]), t, wall_h], yaw_deg: 0.0, friction: 0.3, rgba },
+            Direction::Front => Wall {
+                name: format!("wall-{i}"),
+                center: [px + hx + g + t / 2.0, py],
+                size: [t, uniform(rng, [0.45, 0.6]), wall_h],
+                yaw_deg: 0.0,
+                friction: 0.3,
+                rgba,
+            },
+            Direction::Left => Wall {
+                name: format!("wall-{i}"),
+                center: [px, py - hy - g - t / 2.0],
+                size: [uniform(rng, [0.45, 0.6]), t, wall_h],
+                yaw_deg: 0.0,
+                friction: 0.3,
+                rgba,
+            },
+            _ => Wall {
+                name: format!("wall-{i}"),
+                center: [px, py + hy + g + t / 2.0],
+                size: [uniform(rng, [0.45, 0.6]), t, wall_h],
+                yaw_deg: 0.0,
+                friction: 0.3,
+                rgba,
+            },
         };
         s.walls.push(w);
     }
@@ -232,10 +258,13 @@ pub fn random_layout(base: &ScenarioSpec, style: LayoutStyle, rng: &mut impl Rng
         }
         c.fovy += rng.gen_range(-2.0..2.0);
     }
-    s.name = format!("layout-{}", match style {
-        LayoutStyle::Lab => "lab",
-        LayoutStyle::Shelf => "shelf",
-    });
+    s.name = format!(
+        "layout-{}",
+        match style {
+            LayoutStyle::Lab => "lab",
+            LayoutStyle::Shelf => "shelf",
+        }
+    );
     s.description = "randomized corpus layout".into();
     let plan = careful_plan(&s);
     if let Some(p) = &plan {

@@ -137,7 +137,8 @@ impl DispatchPanel {
 
     fn spawn(&self, i: usize, settings: &DispatchSettings, what: &'static str, ctx: &egui::Context) {
         let item = &self.queue[i];
-        let (flow, busy, progress, error, stop, settings, ctx) = (item.flow.clone(), item.busy.clone(), item.progress.clone(), item.error.clone(), self.stop.clone(), settings.clone(), ctx.clone());
+        let (flow, busy, progress, error, stop, settings, ctx) =
+            (item.flow.clone(), item.busy.clone(), item.progress.clone(), item.error.clone(), self.stop.clone(), settings.clone(), ctx.clone());
         *busy.lock().unwrap() = Some(what.to_string());
         *error.lock().unwrap() = None;
         progress.store(0, Ordering::SeqCst);
@@ -225,7 +226,12 @@ impl DispatchPanel {
         });
         ui.horizontal(|ui| {
             let l = ui.label("Or type a plan").id;
-            ui.add(egui::TextEdit::singleline(&mut self.typed).hint_text("Push the book to the right to the edge of the table, and grasp it from the right.").desired_width(480.0)).labelled_by(l);
+            ui.add(
+                egui::TextEdit::singleline(&mut self.typed)
+                    .hint_text("Push the book to the right to the edge of the table, and grasp it from the right.")
+                    .desired_width(480.0),
+            )
+            .labelled_by(l);
             if ui.button("Propose typed").clicked() {
                 self.propose_typed(settings);
             }
@@ -332,7 +338,11 @@ impl DispatchPanel {
                 cmds.push(super::Command::ReplayInRollout(super::rollout::RolloutRequest {
                     scenario: r.scenario.clone(),
                     seed: r.seed,
-                    controller: if r.controller == SimPolicy::Policy { super::rollout::ControllerChoice::Policy } else { super::rollout::ControllerChoice::Expert },
+                    controller: if r.controller == SimPolicy::Policy {
+                        super::rollout::ControllerChoice::Policy
+                    } else {
+                        super::rollout::ControllerChoice::Expert
+                    },
                     checkpoint: r.checkpoint.clone(),
                     target_return: r.target_return,
                     plan: Some(r.plan.to_string()),
@@ -360,7 +370,9 @@ impl DispatchPanel {
             ui.horizontal(|ui| {
                 ui.label(format!("Approve plan {} with preview {} as {}?", &plan[..12], &preview[..preview.len().min(12)], settings.operator));
                 if ui.button("Confirm approval").clicked() {
-                    let r = Self::log(settings).map_err(|e| e.to_string()).and_then(|log| f.approve(&log, &settings.operator, &plan, &preview).map_err(|e| e.to_string()));
+                    let r = Self::log(settings)
+                        .map_err(|e| e.to_string())
+                        .and_then(|log| f.approve(&log, &settings.operator, &plan, &preview).map_err(|e| e.to_string()));
                     *item.error.lock().unwrap() = r.err();
                     item.confirming = false;
                 }
@@ -376,7 +388,9 @@ impl DispatchPanel {
                 if ui.button("Apply edit").clicked() {
                     let r = match dexdiff_planner::parse(&item.edit_sentence) {
                         Ok(p) => match p.tuple() {
-                            Some(t) => Self::log(settings).map_err(|e| e.to_string()).and_then(|log| f.edit(&log, &settings.operator, t.clone(), item.edit_sentence.clone()).map_err(|e| e.to_string())),
+                            Some(t) => Self::log(settings)
+                                .map_err(|e| e.to_string())
+                                .and_then(|log| f.edit(&log, &settings.operator, t.clone(), item.edit_sentence.clone()).map_err(|e| e.to_string())),
                             None => Err("the sentence says there is no plan".into()),
                         },
                         Err(e) => Err(format!("not understood: {e}")),
@@ -388,7 +402,9 @@ impl DispatchPanel {
                 let l = ui.label("Reject, because").id;
                 ui.add(egui::TextEdit::singleline(&mut item.reject_reason).desired_width(300.0)).labelled_by(l);
                 if ui.button("Reject").clicked() {
-                    let r = Self::log(settings).map_err(|e| e.to_string()).and_then(|log| f.reject(&log, &settings.operator, &item.reject_reason).map_err(|e| e.to_string()));
+                    let r = Self::log(settings)
+                        .map_err(|e| e.to_string())
+                        .and_then(|log| f.reject(&log, &settings.operator, &item.reject_reason).map_err(|e| e.to_string()));
                     *item.error.lock().unwrap() = r.err();
                 }
             });

@@ -91,7 +91,16 @@ pub struct StudioState {
 
 impl Default for StudioState {
     fn default() -> Self {
-        Self { panel: Panel::Rollout, dark: true, rollout: Default::default(), jobs: Default::default(), annotate: Default::default(), dispatch: Default::default(), plans: Default::default(), render_size: (640, 480) }
+        Self {
+            panel: Panel::Rollout,
+            dark: true,
+            rollout: Default::default(),
+            jobs: Default::default(),
+            annotate: Default::default(),
+            dispatch: Default::default(),
+            plans: Default::default(),
+            render_size: (640, 480),
+        }
     }
 }
 
@@ -150,7 +159,18 @@ impl StudioApp {
         rollout.send(RolloutCommand::Speed(state.rollout.speed));
         rollout.send(RolloutCommand::View(state.rollout.view.clone()));
         ctx.set_theme(if state.dark { egui::Theme::Dark } else { egui::Theme::Light });
-        Self { state, runner: JobRunner::default(), rollout, help_open: false, annotate: Default::default(), dispatch: Default::default(), plans: Default::default(), import_job: None, ctx: ctx.clone(), last_frame_s: 0.0 }
+        Self {
+            state,
+            runner: JobRunner::default(),
+            rollout,
+            help_open: false,
+            annotate: Default::default(),
+            dispatch: Default::default(),
+            plans: Default::default(),
+            import_job: None,
+            ctx: ctx.clone(),
+            last_frame_s: 0.0,
+        }
     }
 
     /// Draws one frame into `ui` and then runs the commands the panels returned.
@@ -307,7 +327,14 @@ impl StudioApp {
             Command::StartPlannerBatch(planner) => {
                 let ck = self.state.plans.vlm_checkpoint.trim();
                 let checkpoint = (!ck.is_empty()).then(|| PathBuf::from(ck));
-                let spec = JobSpec::EvalPlanner(crate::jobs::planner::EvalPlannerJob { corpus: self.state.plans.corpus.clone().into(), planner: planner.clone(), checkpoint, split: None, limit: 0, out: None });
+                let spec = JobSpec::EvalPlanner(crate::jobs::planner::EvalPlannerJob {
+                    corpus: self.state.plans.corpus.clone().into(),
+                    planner: planner.clone(),
+                    checkpoint,
+                    split: None,
+                    limit: 0,
+                    out: None,
+                });
                 let c = self.ctx.clone();
                 self.plans.batch_job = Some((self.runner.start(spec, move || c.request_repaint()), planner));
             }
@@ -349,7 +376,11 @@ impl StudioApp {
 
     /// Imports files or folders into the open corpus as a job (progress, cancel, log).
     pub fn start_import(&mut self, paths: Vec<PathBuf>) {
-        let spec = JobSpec::CorpusImport(crate::jobs::corpus::ImportJob { corpus: self.state.annotate.corpus.clone().into(), paths, actor: self.state.annotate.annotator.clone() });
+        let spec = JobSpec::CorpusImport(crate::jobs::corpus::ImportJob {
+            corpus: self.state.annotate.corpus.clone().into(),
+            paths,
+            actor: self.state.annotate.annotator.clone(),
+        });
         let c = self.ctx.clone();
         self.import_job = Some(self.runner.start(spec, move || c.request_repaint()));
     }
@@ -433,7 +464,8 @@ pub fn run(opts: GuiOptions) -> anyhow::Result<()> {
         Box::new(move |cc| {
             // Benchmarks and screenshots start from the defaults, so they do not depend on the last session.
             let fresh = opts.bench_frames.is_some() || opts.screenshot.is_some();
-            let mut state: StudioState = if fresh { StudioState::default() } else { cc.storage.and_then(|s| eframe::get_value(s, eframe::APP_KEY)).unwrap_or_default() };
+            let mut state: StudioState =
+                if fresh { StudioState::default() } else { cc.storage.and_then(|s| eframe::get_value(s, eframe::APP_KEY)).unwrap_or_default() };
             if let Some(p) = opts.panel {
                 state.panel = p;
             }
@@ -454,7 +486,11 @@ pub fn run(opts: GuiOptions) -> anyhow::Result<()> {
                     app.plans.run_planners(&app.state.plans, &cc.egui_ctx);
                 }
                 if opts.bench_frames.is_some() {
-                    app.apply(Command::StartPlannerBatch(if crate::jobs::planner::default_vlm_checkpoint().is_some() { "vlm".into() } else { "heuristic".into() }));
+                    app.apply(Command::StartPlannerBatch(if crate::jobs::planner::default_vlm_checkpoint().is_some() {
+                        "vlm".into()
+                    } else {
+                        "heuristic".into()
+                    }));
                 }
             }
             if opts.corpus.is_some() && app.state.panel != Panel::Plans {
@@ -590,7 +626,10 @@ impl eframe::App for ScreenshotWrapper {
                 if self.app.state.panel == Panel::Plans {
                     let p = self.app.runner.jobs.last().map(|j| j.shared.progress.lock().unwrap().clone()).unwrap_or_default();
                     let mut r = b.report(self.app.state.render_size, images, textures);
-                    r = r.replace("scrolling the Annotate grid of 0 images (0 thumbnails cached)", &format!("on the Plans panel while eval-planner runs in the background ({}/{} images planned by then)", p.pos, p.total));
+                    r = r.replace(
+                        "scrolling the Annotate grid of 0 images (0 thumbnails cached)",
+                        &format!("on the Plans panel while eval-planner runs in the background ({}/{} images planned by then)", p.pos, p.total),
+                    );
                     println!("{r}");
                 } else {
                     println!("{}", b.report(self.app.state.render_size, images, textures));

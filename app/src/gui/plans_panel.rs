@@ -31,7 +31,15 @@ pub struct PlansSettings {
 
 impl Default for PlansSettings {
     fn default() -> Self {
-        Self { corpus: "corpus/sim".into(), prompt: "How to grasp the book?".into(), dataset: "data/basic".into(), file: String::new(), file_scene: "basic".into(), checkpoint: String::new(), vlm_checkpoint: String::new() }
+        Self {
+            corpus: "corpus/sim".into(),
+            prompt: "How to grasp the book?".into(),
+            dataset: "data/basic".into(),
+            file: String::new(),
+            file_scene: "basic".into(),
+            checkpoint: String::new(),
+            vlm_checkpoint: String::new(),
+        }
     }
 }
 
@@ -145,7 +153,16 @@ impl PlansPanel {
     pub fn open_file(&mut self, settings: &PlansSettings) -> Result<(), String> {
         let path = PathBuf::from(&settings.file);
         let spec = dexdiff_sim::scenarios::load(&settings.file_scene).ok().map(Arc::new);
-        self.image = Some(PlanImage { rgb: load_rgb(&path)?, path, spec, scene: Some(settings.file_scene.clone()), seed: None, label: None, prompt: None, corpus_id: None });
+        self.image = Some(PlanImage {
+            rgb: load_rgb(&path)?,
+            path,
+            spec,
+            scene: Some(settings.file_scene.clone()),
+            seed: None,
+            label: None,
+            prompt: None,
+            corpus_id: None,
+        });
         self.answers.lock().unwrap().clear();
         self.overlay = None;
         Ok(())
@@ -217,7 +234,15 @@ impl PlansPanel {
                 // the scripted expert executing the plan from this very start.
                 let checkpoint = (!settings.checkpoint.trim().is_empty()).then(|| PathBuf::from(settings.checkpoint.trim()));
                 let controller = if checkpoint.is_some() { crate::jobs::sim::SimPolicy::Policy } else { crate::jobs::sim::SimPolicy::Expert };
-                let req = crate::dispatch::PlanRequest { scenario: scene.clone(), seed, plan: plan.clone(), sentence: String::new(), controller, checkpoint, target_return: None };
+                let req = crate::dispatch::PlanRequest {
+                    scenario: scene.clone(),
+                    seed,
+                    plan: plan.clone(),
+                    sentence: String::new(),
+                    controller,
+                    checkpoint,
+                    target_return: None,
+                };
                 let policy = crate::dispatch::robot::load_policy(&req)?;
                 let target = policy.as_ref().map(|p| p.meta.target_return);
                 let mut rewards = vec![];
@@ -259,7 +284,14 @@ impl PlansPanel {
         }
     }
 
-    pub fn ui(&mut self, ui: &mut egui::Ui, settings: &mut PlansSettings, runner: &super::job_runner::JobRunner, snap: &super::rollout::RolloutSnapshot, cmds: &mut Vec<Command>) {
+    pub fn ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        settings: &mut PlansSettings,
+        runner: &super::job_runner::JobRunner,
+        snap: &super::rollout::RolloutSnapshot,
+        cmds: &mut Vec<Command>,
+    ) {
         // The batch job's report, once it is done.
         if let Some((id, planner)) = self.batch_job.clone() {
             if let Some(out) = runner.get(id).and_then(|j| j.output()) {
@@ -356,7 +388,12 @@ impl PlansPanel {
                 ui.painter().text(p(g) + Vec2::new(9.0, -9.0), egui::Align2::LEFT_BOTTOM, "goal grasp", egui::FontId::proportional(12.0), Color32::YELLOW);
             }
         }
-        ui.label(format!("{} · scene {} · seed {}", img.path.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default(), img.scene.as_deref().unwrap_or("?"), img.seed.map(|s| s.to_string()).unwrap_or_else(|| "?".into())));
+        ui.label(format!(
+            "{} · scene {} · seed {}",
+            img.path.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default(),
+            img.scene.as_deref().unwrap_or("?"),
+            img.seed.map(|s| s.to_string()).unwrap_or_else(|| "?".into())
+        ));
         ui.label(format!("label: {}", img.label.as_deref().unwrap_or("none")));
     }
 
@@ -410,11 +447,17 @@ impl PlansPanel {
             let pts = |v: &[f64]| PlotPoints::from_iter(v.iter().enumerate().map(|(i, &y)| [i as f64, y]));
             Plot::new("plans-rtg").height(200.0).legend(Legend::default()).allow_scroll(false).show(ui, |pl| {
                 for (ok, c) in &self.dataset_curves {
-                    let line = Line::new(if *ok { "dataset: success" } else { "dataset: failure" }, pts(c)).color(if *ok { Color32::from_rgba_unmultiplied(60, 180, 90, 90) } else { Color32::from_rgba_unmultiplied(220, 80, 60, 90) });
+                    let line = Line::new(if *ok { "dataset: success" } else { "dataset: failure" }, pts(c)).color(if *ok {
+                        Color32::from_rgba_unmultiplied(60, 180, 90, 90)
+                    } else {
+                        Color32::from_rgba_unmultiplied(220, 80, 60, 90)
+                    });
                     pl.line(line);
                 }
                 if let Some(p) = &self.preview_rtg {
-                    pl.line(Line::new(if self.policy_target.is_some() { "preview: policy" } else { "preview: expert" }, pts(p)).color(Color32::YELLOW).width(2.5));
+                    pl.line(
+                        Line::new(if self.policy_target.is_some() { "preview: policy" } else { "preview: expert" }, pts(p)).color(Color32::YELLOW).width(2.5),
+                    );
                 }
             });
         }
@@ -469,7 +512,8 @@ impl PlansPanel {
             (true, Some(o)) => o.records.iter().map(|x| (x.image_id, x.predicted.clone())).collect(),
             _ => Default::default(),
         };
-        let versus = |x: &PlannerRecord| if self.versus_other && other.is_some() { other_answer.get(&x.image_id).cloned().flatten() } else { x.reference.clone() };
+        let versus =
+            |x: &PlannerRecord| if self.versus_other && other.is_some() { other_answer.get(&x.image_id).cloned().flatten() } else { x.reference.clone() };
         let mut rows: Vec<(&PlannerRecord, Option<String>)> = r.records.iter().map(|x| (x, versus(x))).filter(|(x, v)| *v != x.predicted).collect();
         match self.sort_by {
             1 => rows.sort_by(|a, b| a.1.cmp(&b.1)),

@@ -248,7 +248,12 @@ pub fn planner(preset: &str, reps: usize, train_steps: usize) -> anyhow::Result<
         .flat_map(|o| dexdiff_core::Direction::ALL.map(|d| (o, d)))
         .map(|(o, d)| {
             let t = dexdiff_core::PlanTuple::new(d, *o, dexdiff_core::Structure::Edge);
-            Sample { image: (0..3 * s * s).map(|_| rng.gen()).collect(), prompt: dexdiff_planner::prompt(o), answer: dexdiff_planner::canonical_sentence(&t), object: o.to_string() }
+            Sample {
+                image: (0..3 * s * s).map(|_| rng.gen()).collect(),
+                prompt: dexdiff_planner::prompt(o),
+                answer: dexdiff_planner::canonical_sentence(&t),
+                object: o.to_string(),
+            }
         })
         .collect();
     let dir = std::env::temp_dir().join(format!("dexdiff-bench-planner-{}", std::process::id()));

@@ -2,10 +2,10 @@
 //! folders or files, export for the planner's training, and a summary (counts, agreement).
 
 use super::Progress;
-use dexdiff_core::ScenarioSpec;
 use dexdiff_annotate::export::{export, ExportFormat, ExportOptions, ExportReport};
 use dexdiff_annotate::import::{import_files, list_images, ImportReport};
 use dexdiff_annotate::Corpus;
+use dexdiff_core::ScenarioSpec;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 

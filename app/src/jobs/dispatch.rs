@@ -53,7 +53,9 @@ pub fn propose_plan(scenario: &str, seed: u64, planner: &str, planner_checkpoint
             let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec, robot: dexdiff_sim::RobotSource::Builtin })?;
             let mut r = dexdiff_sim::render::Renderer::new(env.world.model(), 224, 224)?;
             let p = super::planner::plan_start_state(&mut env, &mut r, seed, &image_planner)?;
-            let t = p.plan.ok_or_else(|| anyhow::anyhow!("the {planner} planner has no plan: {}{}", p.sentence, p.rejected.map(|r| format!(" ({r})")).unwrap_or_default()))?;
+            let t = p.plan.ok_or_else(|| {
+                anyhow::anyhow!("the {planner} planner has no plan: {}{}", p.sentence, p.rejected.map(|r| format!(" ({r})")).unwrap_or_default())
+            })?;
             Ok((t, p.sentence))
         }
         other => anyhow::bail!("unknown planner '{other}' (oracle, heuristic, vlm)"),
@@ -92,7 +94,12 @@ pub fn run(job: &DispatchJob) -> anyhow::Result<DispatchReport> {
         flow.approve(&log, &job.operator, &plan_hash, &preview_hash)?;
         let stop = AtomicBool::new(false);
         let mut robot: Box<dyn crate::dispatch::RobotLink> = match &job.ur5e {
-            Some(host) => Box::new(crate::dispatch::ur::Ur5eLink::connect(host, crate::dispatch::ur::RTDE_PORT, crate::dispatch::ur::DASHBOARD_PORT, std::time::Duration::from_secs(5))?),
+            Some(host) => Box::new(crate::dispatch::ur::Ur5eLink::connect(
+                host,
+                crate::dispatch::ur::RTDE_PORT,
+                crate::dispatch::ur::DASHBOARD_PORT,
+                std::time::Duration::from_secs(5),
+            )?),
             None => Box::new(SimRobot::new(&job.scenario, job.seed)?),
         };
         let r = flow.dispatch(&log, &job.operator, robot.as_mut(), &stop, &mut |_, _| {})?;

@@ -184,7 +184,8 @@ fn no_plan_episode(env: &Env, seed: u64) -> EpisodeInfo {
 pub fn merge(paths: &[PathBuf]) -> anyhow::Result<EvalReport> {
     let mut reports = vec![];
     for p in paths {
-        let r: EvalReport = serde_json::from_str(&std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?).map_err(|e| anyhow::anyhow!("{}: not an eval report: {e}", p.display()))?;
+        let r: EvalReport = serde_json::from_str(&std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?)
+            .map_err(|e| anyhow::anyhow!("{}: not an eval report: {e}", p.display()))?;
         reports.push((p, r));
     }
     let (p0, first) = &reports[0];
@@ -204,7 +205,13 @@ pub fn merge(paths: &[PathBuf]) -> anyhow::Result<EvalReport> {
         wall = wall.max(r.wall_time_s);
     }
     episodes.sort_by_key(|e| e.seed);
-    let id = EvalIdentity { scenario: first.scenario.clone(), method: first.method.clone(), checkpoint: first.checkpoint.clone(), plan: first.plan.clone(), planner: first.planner.clone() };
+    let id = EvalIdentity {
+        scenario: first.scenario.clone(),
+        method: first.method.clone(),
+        checkpoint: first.checkpoint.clone(),
+        plan: first.plan.clone(),
+        planner: first.planner.clone(),
+    };
     Ok(EvalReport::of_episodes(id, episodes, wall))
 }
 

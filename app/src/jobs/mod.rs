@@ -88,7 +88,9 @@ impl JobSpec {
             JobSpec::EvalPlanner(j) => format!("eval-planner {} on {}", j.planner, j.corpus.display()),
             JobSpec::TrainPlanner(j) => format!("train-planner {} on {} corpus(es) → {}", j.preset, j.corpora.len(), j.out.display()),
             JobSpec::FinetunePlanner(j) => format!("finetune-planner LoRA r{} on {} corpus(es) → {}", j.options.lora.rank, j.corpora.len(), j.out.display()),
-            JobSpec::Reproduce(j) => format!("reproduce {} scenes × {} methods × {} planners → {}", j.scenarios.len(), j.methods.len(), j.planners.len(), j.out.display()),
+            JobSpec::Reproduce(j) => {
+                format!("reproduce {} scenes × {} methods × {} planners → {}", j.scenarios.len(), j.methods.len(), j.planners.len(), j.out.display())
+            }
         }
     }
 
@@ -123,7 +125,12 @@ impl JobSpec {
             JobSpec::CorpusImport(j) => {
                 let r = corpus::import(j, progress)?;
                 let details = r.skipped.iter().map(|(p, why)| format!("skipped {}: {why}", p.display())).collect();
-                out(format!("imported {} images into {} ({} duplicates, {} skipped)", r.added, j.corpus.display(), r.duplicates, r.skipped.len()), details, &r, vec![j.corpus.clone()])
+                out(
+                    format!("imported {} images into {} ({} duplicates, {} skipped)", r.added, j.corpus.display(), r.duplicates, r.skipped.len()),
+                    details,
+                    &r,
+                    vec![j.corpus.clone()],
+                )
             }
             JobSpec::CorpusExport(j) => {
                 let r = corpus::run_export(j, progress)?;
@@ -133,7 +140,13 @@ impl JobSpec {
                 let r = corpus::render(j, progress)?;
                 let s = format!(
                     "rendered {} images into {} and imported {} as oracle-labelled drafts ({} duplicates, {} skipped) in {:.1} s ({:.1} images/s)",
-                    r.rendered, r.out.display(), r.import.added, r.import.duplicates, r.import.skipped.len(), r.wall_time_s, r.images_per_s
+                    r.rendered,
+                    r.out.display(),
+                    r.import.added,
+                    r.import.duplicates,
+                    r.import.skipped.len(),
+                    r.wall_time_s,
+                    r.images_per_s
                 );
                 out(s, vec![], &r, vec![j.out.clone()])
             }

@@ -5,14 +5,14 @@
 use super::Progress;
 use dexdiff_annotate::{Corpus, ImageFilter};
 use dexdiff_core::camera::Pinhole;
-use dexdiff_core::ScenarioSpec;
 use dexdiff_core::PlanTuple;
+use dexdiff_core::ScenarioSpec;
 use dexdiff_planner::heuristic::{self, HeuristicConfig, HeuristicPlan, Rgb};
 use dexdiff_planner::vlm::{Decoding, VlmPlanner};
-use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// The camera and table height a scene's image was taken with.
 pub fn scene_camera(spec: &ScenarioSpec, camera: &str) -> anyhow::Result<(Pinhole, f64)> {
@@ -312,14 +312,23 @@ pub fn corpus_samples(corpus: &Path, split: &str, size: usize, progress: &dyn Pr
             }
         };
         let rgb = Rgb { width: img.width() as usize, height: img.height() as usize, data: img.as_raw() };
-        out.push(dexdiff_planner::vlm::Sample { image: dexdiff_planner::vlm::resize_rgb(&rgb, size), prompt: l.prompt.clone(), answer: l.sentence.clone(), object: l.object.clone() });
+        out.push(dexdiff_planner::vlm::Sample {
+            image: dexdiff_planner::vlm::resize_rgb(&rgb, size),
+            prompt: l.prompt.clone(),
+            answer: l.sentence.clone(),
+            object: l.object.clone(),
+        });
     }
     progress.finish();
     Ok(out)
 }
 
 /// The train and validation splits of several corpora, pooled.
-fn pooled_samples(corpora: &[PathBuf], size: usize, progress: &dyn Progress) -> anyhow::Result<(Vec<dexdiff_planner::vlm::Sample>, Vec<dexdiff_planner::vlm::Sample>)> {
+fn pooled_samples(
+    corpora: &[PathBuf],
+    size: usize,
+    progress: &dyn Progress,
+) -> anyhow::Result<(Vec<dexdiff_planner::vlm::Sample>, Vec<dexdiff_planner::vlm::Sample>)> {
     if corpora.is_empty() {
         anyhow::bail!("name at least one corpus");
     }
@@ -332,7 +341,8 @@ fn pooled_samples(corpora: &[PathBuf], size: usize, progress: &dyn Progress) -> 
 }
 
 pub fn train_planner(job: &TrainPlannerJob, progress: &dyn Progress) -> anyhow::Result<dexdiff_planner::vlm::TrainReport> {
-    let mut cfg = dexdiff_planner::vlm::VlmConfig::preset(&job.preset).ok_or_else(|| anyhow::anyhow!("unknown planner preset '{}' (tiny, cpu, gpu)", job.preset))?;
+    let mut cfg =
+        dexdiff_planner::vlm::VlmConfig::preset(&job.preset).ok_or_else(|| anyhow::anyhow!("unknown planner preset '{}' (tiny, cpu, gpu)", job.preset))?;
     cfg.seed = job.seed;
     if let Some(s) = job.steps {
         cfg.train.steps = s;

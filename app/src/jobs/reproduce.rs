@@ -186,7 +186,14 @@ pub fn run(job: &ReproduceJob, progress: &dyn Progress) -> anyhow::Result<Reprod
         timed(&mut stages, "collect", scene.clone(), !have, || {
             if !have {
                 progress.set_message(&format!("collecting {scene}"));
-                let cfg = super::collect::CollectConfig { scenario: scene.clone(), episodes: job.collect_episodes, out: dir.clone(), seed: job.seed, threads: job.threads, images: None };
+                let cfg = super::collect::CollectConfig {
+                    scenario: scene.clone(),
+                    episodes: job.collect_episodes,
+                    out: dir.clone(),
+                    seed: job.seed,
+                    threads: job.threads,
+                    images: None,
+                };
                 super::collect::run(&cfg, &quiet)?;
             }
             Ok(())
@@ -230,7 +237,12 @@ pub fn run(job: &ReproduceJob, progress: &dyn Progress) -> anyhow::Result<Reprod
         job.planners.iter().flat_map(|p| job.scenarios.iter().flat_map(move |s| job.methods.iter().map(move |m| (p.clone(), *m, s.clone())))).collect();
     let cells = evaluate(job, &evals, false, &mut stages, progress)?;
     let generalization = if job.generalization {
-        let evals: Vec<_> = job.scenarios.iter().filter(|s| generalization_spec(s).is_some()).flat_map(|s| job.methods.iter().map(move |m| (job.planners[0].clone(), *m, s.clone()))).collect();
+        let evals: Vec<_> = job
+            .scenarios
+            .iter()
+            .filter(|s| generalization_spec(s).is_some())
+            .flat_map(|s| job.methods.iter().map(move |m| (job.planners[0].clone(), *m, s.clone())))
+            .collect();
         evaluate(job, &evals, true, &mut stages, progress)?
     } else {
         vec![]
@@ -254,7 +266,13 @@ pub fn run(job: &ReproduceJob, progress: &dyn Progress) -> anyhow::Result<Reprod
 
 /// Runs (or reuses) the closed-loop evaluations of (planner, method, scene); on the scene's
 /// generalization variant when `ood`.
-fn evaluate(job: &ReproduceJob, evals: &[(String, Method, String)], ood: bool, stages: &mut Vec<StageTime>, progress: &dyn Progress) -> anyhow::Result<Vec<Cell>> {
+fn evaluate(
+    job: &ReproduceJob,
+    evals: &[(String, Method, String)],
+    ood: bool,
+    stages: &mut Vec<StageTime>,
+    progress: &dyn Progress,
+) -> anyhow::Result<Vec<Cell>> {
     let quiet = CancelOnly(progress);
     let tag = if ood { "-ood" } else { "" };
     progress.start(if ood { "eval (generalization)" } else { "eval" }, evals.len() as u64);
@@ -367,7 +385,8 @@ fn write_tables(job: &ReproduceJob, cells: &[Cell], stages: &[StageTime]) -> any
     let cell = |p: &str, m: Method, s: &str| cells.iter().find(|c| c.planner == p && c.method == m.as_str() && c.scenario == s);
     let first = job.planners[0].as_str();
     let mut md = String::new();
-    let mut csv = String::from("planner,method,scenario,episodes,successes,success_rate,ci_low,ci_high,mean_distance_error,paper_success_rate,paper_distance_error\n");
+    let mut csv =
+        String::from("planner,method,scenario,episodes,successes,success_rate,ci_low,ci_high,mean_distance_error,paper_success_rate,paper_distance_error\n");
     writeln!(md, "# Table 1: closed-loop success with the {first} planner\n")?;
     writeln!(md, "{} episodes per cell, seed {}, preset `{}`. Success rate (SR) with its Wilson 95% interval; D = 25·ΔT + 4·ΔR (ΔT m, ΔR rad) between the gripper and the goal grasp pose at the end of the horizon, the paper's α₁ = 25, α₂ = 4 (the paper prints it negated, as a reward). Paper numbers in parentheses.\n", job.episodes, job.seed, job.preset)?;
     let mut header = String::from("| method |");
@@ -388,7 +407,8 @@ fn write_tables(job: &ReproduceJob, cells: &[Cell], stages: &[StageTime]) -> any
             match cell(first, m, s) {
                 Some(c) => {
                     mine.push(c);
-                    let p_sr = pi.and_then(|i| paper[i].1).map(|v| format!(" ({v:.2})")).unwrap_or_else(|| if pi.is_some() { " (-)".into() } else { String::new() });
+                    let p_sr =
+                        pi.and_then(|i| paper[i].1).map(|v| format!(" ({v:.2})")).unwrap_or_else(|| if pi.is_some() { " (-)".into() } else { String::new() });
                     let p_d = pi.map(|i| format!(" ({:.2})", paper[i].0)).unwrap_or_default();
                     write!(row, " {} {}{} | {:.3}{} |", pct(c.success_rate), ci(c.ci95), p_sr, c.mean_distance_error, p_d)?;
                     writeln!(
@@ -420,11 +440,22 @@ fn write_tables(job: &ReproduceJob, cells: &[Cell], stages: &[StageTime]) -> any
     writeln!(md, "| method | {} |", phases.iter().cloned().collect::<Vec<_>>().join(" | "))?;
     writeln!(md, "|---|{}", "---|".repeat(phases.len()))?;
     for &m in &job.methods {
-        let counts: Vec<String> = phases.iter().map(|ph| cells.iter().filter(|c| c.planner == first && c.method == m.as_str()).map(|c| c.failures.get(ph).copied().unwrap_or(0)).sum::<usize>().to_string()).collect();
+        let counts: Vec<String> = phases
+            .iter()
+            .map(|ph| {
+                cells
+                    .iter()
+                    .filter(|c| c.planner == first && c.method == m.as_str())
+                    .map(|c| c.failures.get(ph).copied().unwrap_or(0))
+                    .sum::<usize>()
+                    .to_string()
+            })
+            .collect();
         writeln!(md, "| {} | {} |", m.as_str(), counts.join(" | "))?;
     }
     // The planner table.
-    let mut pmd = String::from("# Planner table: average success over the scenes\n\n| planner | method | SR (pooled, Wilson 95%) | paper |\n|---|---|---|---|\n");
+    let mut pmd =
+        String::from("# Planner table: average success over the scenes\n\n| planner | method | SR (pooled, Wilson 95%) | paper |\n|---|---|---|---|\n");
     let mut pcsv = String::from("planner,method,successes,episodes,success_rate,ci_low,ci_high,paper\n");
     for p in &job.planners {
         for &m in &job.methods {
@@ -441,7 +472,15 @@ fn write_tables(job: &ReproduceJob, cells: &[Cell], stages: &[StageTime]) -> any
         writeln!(smd, "| {} | {} | {:.1} | {} |", s.stage, s.what, s.wall_time_s, if s.ran { "yes" } else { "reused" })?;
     }
     let out = &job.out;
-    let files = vec![out.join("table1.md"), out.join("table1.csv"), out.join("planners.md"), out.join("planners.csv"), out.join("stages.md"), out.join("success.png"), out.join("distance.png")];
+    let files = vec![
+        out.join("table1.md"),
+        out.join("table1.csv"),
+        out.join("planners.md"),
+        out.join("planners.csv"),
+        out.join("stages.md"),
+        out.join("success.png"),
+        out.join("distance.png"),
+    ];
     std::fs::write(&files[0], md)?;
     std::fs::write(&files[1], csv)?;
     std::fs::write(&files[2], pmd)?;
@@ -451,7 +490,13 @@ fn write_tables(job: &ReproduceJob, cells: &[Cell], stages: &[StageTime]) -> any
         job.methods.iter().map(|m| (m.as_str().to_string(), job.scenarios.iter().map(|s| cell(first, *m, s).map(f).unwrap_or(0.0)).collect())).collect()
     };
     super::plots::bar_chart(&files[5], &format!("success rate ({first} planner)"), &job.scenarios, &series(&|c| c.success_rate), Some(1.0))?;
-    super::plots::bar_chart(&files[6], &format!("distance error D = 25·ΔT + 4·ΔR ({first} planner)"), &job.scenarios, &series(&|c| if c.mean_distance_error.is_finite() { c.mean_distance_error } else { 0.0 }), None)?;
+    super::plots::bar_chart(
+        &files[6],
+        &format!("distance error D = 25·ΔT + 4·ΔR ({first} planner)"),
+        &job.scenarios,
+        &series(&|c| if c.mean_distance_error.is_finite() { c.mean_distance_error } else { 0.0 }),
+        None,
+    )?;
     Ok(files)
 }
 

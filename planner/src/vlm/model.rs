@@ -94,11 +94,13 @@ impl VlmNet {
         let qf = vb.pp("qformer");
         let dec = vb.pp("decoder");
         let init = candle_nn::Init::Randn { mean: 0.0, stdev: 0.02 };
-        let mut vision_blocks = (0..v.layers).map(|i| EncoderBlock::new(v.dim, v.heads, v.mlp, p, vis.pp(format!("blocks.{i}")))).collect::<Result<Vec<_>>>()?;
+        let mut vision_blocks =
+            (0..v.layers).map(|i| EncoderBlock::new(v.dim, v.heads, v.mlp, p, vis.pp(format!("blocks.{i}")))).collect::<Result<Vec<_>>>()?;
         let q = &cfg.query;
         let mut query_blocks = (0..q.layers).map(|i| QueryBlock::new(v.dim, q.heads, q.mlp, p, qf.pp(format!("blocks.{i}")))).collect::<Result<Vec<_>>>()?;
         let d = &cfg.decoder;
-        let mut decoder_blocks = (0..d.layers).map(|i| EncoderBlock::new(d.dim, d.heads, d.mlp, p, dec.pp(format!("blocks.{i}")))).collect::<Result<Vec<_>>>()?;
+        let mut decoder_blocks =
+            (0..d.layers).map(|i| EncoderBlock::new(d.dim, d.heads, d.mlp, p, dec.pp(format!("blocks.{i}")))).collect::<Result<Vec<_>>>()?;
         if let (Some(l), Some(lvb)) = (&cfg.lora, lora_vb) {
             for (i, b) in vision_blocks.iter_mut().enumerate() {
                 b.attn.add_lora(l.rank, l.alpha, lvb.pp(format!("vision.blocks.{i}.attn")))?;

@@ -290,7 +290,8 @@ pub fn finetune(
     let base_vars = sorted_vars(&base_vm);
     let frozen: HashMap<String, Tensor> = base_vars.iter().map(|(n, v)| (n.clone(), v.as_tensor().detach())).collect();
     let lora_vm = VarMap::new();
-    let net = VlmNet::new(&cfg, tk.vocab_size(), VarBuilder::from_tensors(frozen, DType::F32, &dev), Some(VarBuilder::from_varmap(&lora_vm, DType::F32, &dev)))?;
+    let net =
+        VlmNet::new(&cfg, tk.vocab_size(), VarBuilder::from_tensors(frozen, DType::F32, &dev), Some(VarBuilder::from_varmap(&lora_vm, DType::F32, &dev)))?;
     let adapters = sorted_vars(&lora_vm);
     init(&adapters, cfg.seed)?;
     let (steps, loss, wall) = run_loop(&net, &adapters, samples, &enc, &cfg, out, &dev, &mut on_step)?;
@@ -329,4 +330,3 @@ pub fn finetune(
         checkpoint: ckpt.display().to_string(),
     })
 }
-
