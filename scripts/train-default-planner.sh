@@ -4,6 +4,7 @@
 # and its LoRA adaptation to unseen structures in assets/models/planner-shelf:
 #   1. renders 5,000 randomized lab layouts (edges and walls on any side, five object kinds,
 #      distractors, camera jitter) with careful oracle plans into corpus/layouts{,-b};
+#      and 3,000 images of the four built-in scenes into corpus/bench;
 #   2. trains the planner (cpu preset) on their train splits, scores the validation splits;
 #   3. renders 500 shelf layouts (grey storage-box tops as tables, wooden shelf sides as
 #      walls) into corpus/shelf and fine-tunes LoRA adapters on them, the base frozen.
@@ -16,7 +17,8 @@ cargo build --release --locked -p studio
 studio=./target/release/studio
 [ -f corpus/layouts/corpus.sqlite ] || "$studio" --headless corpus render --n 2000 --out corpus/layouts --layouts lab --seed 1
 [ -f corpus/layouts-b/corpus.sqlite ] || "$studio" --headless corpus render --n 3000 --out corpus/layouts-b --layouts lab --seed 3
-"$studio" --headless train-planner --corpus corpus/layouts --corpus corpus/layouts-b --out runs/planner --preset cpu --seed "$seed"
+[ -f corpus/bench/corpus.sqlite ] || "$studio" --headless corpus render --n 3000 --out corpus/bench
+"$studio" --headless train-planner --corpus corpus/layouts --corpus corpus/layouts-b --corpus corpus/bench --out runs/planner --preset cpu --seed "$seed"
 rm -rf assets/models/planner && mkdir -p assets/models/planner
 cp runs/planner/checkpoint/{config.json,meta.json,tokenizer.json,model.safetensors} assets/models/planner/
 [ -f corpus/shelf/corpus.sqlite ] || "$studio" --headless corpus render --n 500 --out corpus/shelf --layouts shelf --seed 2
