@@ -43,6 +43,16 @@ impl Ctx {
     }
 }
 
+/// The device to train and run on: the first CUDA GPU when built with `cuda` and one is
+/// present, else the CPU.
+pub fn device() -> Device {
+    #[cfg(feature = "cuda")]
+    if let Ok(d) = Device::new_cuda(0) {
+        return d;
+    }
+    Device::Cpu
+}
+
 /// Below this many rows the matmul-folded forms (see [`Linear`]) cost more than they save.
 const SMALL_ROWS: usize = 64;
 

@@ -3,7 +3,7 @@
 //! Decision Transformer.
 
 use crate::config::{Method, PolicyConfig};
-use candle_core::{Device, Module, Result, Tensor};
+use candle_core::{Module, Result, Tensor};
 use candle_nn::{GroupNorm, VarBuilder};
 use dexdiff_nn::{add_broadcast_param, additive_mask, linear, mish, sinusoidal, Attention, Conv1dP, Ctx, Ffn, LayerNorm, Linear};
 
@@ -389,10 +389,4 @@ impl Net {
     }
 }
 
-pub fn device() -> Device {
-    #[cfg(feature = "cuda")]
-    if let Ok(d) = Device::new_cuda(0) {
-        return d;
-    }
-    Device::Cpu
-}
+pub use dexdiff_nn::device;

@@ -76,7 +76,7 @@ impl ImagePlanner {
                     Some(c) => c.to_path_buf(),
                     None => default_vlm_checkpoint().ok_or_else(|| anyhow::anyhow!("no vision-language planner ships in assets/models/planner: train one (scripts/train-default-planner.sh) or pass --planner-checkpoint"))?,
                 };
-                let dir = if dir.join("checkpoint/config.json").is_file() { dir.join("checkpoint") } else { dir };
+                let dir = super::eval::checkpoint_dir(dir);
                 Ok(Self::Vlm { planner: Arc::new(VlmPlanner::load(&dir)?), checkpoint: dir, decoding: Decoding::Greedy })
             }
             other => anyhow::bail!("unknown image planner '{other}' (heuristic, vlm)"),
@@ -357,7 +357,7 @@ pub fn finetune_planner(job: &FinetunePlannerJob, progress: &dyn Progress) -> an
         Some(b) => b.clone(),
         None => default_vlm_checkpoint().ok_or_else(|| anyhow::anyhow!("no planner ships in assets/models/planner; pass --base"))?,
     };
-    let base = if base.join("checkpoint/config.json").is_file() { base.join("checkpoint") } else { base };
+    let base = super::eval::checkpoint_dir(base);
     let size = VlmPlanner::load(&base)?.cfg.vision.image_size;
     training(job, &job.corpora, &job.out, size, "finetune-planner", job.options.steps, progress, |train, val, on_step| {
         dexdiff_planner::vlm::finetune(&base, &job.options, train, val, &job.out, on_step)

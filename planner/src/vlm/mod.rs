@@ -81,13 +81,7 @@ pub fn image_batch(images: &[&[u8]], size: usize, dev: &Device) -> candle_core::
     Tensor::from_vec(v, (images.len(), 3, size, size), dev)
 }
 
-pub fn device() -> Device {
-    #[cfg(feature = "cuda")]
-    if let Ok(d) = Device::new_cuda(0) {
-        return d;
-    }
-    Device::Cpu
-}
+pub use dexdiff_nn::device;
 
 /// What the planner answered.
 #[derive(Debug, Clone)]

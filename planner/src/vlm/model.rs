@@ -175,7 +175,7 @@ impl VlmNet {
 
     /// Mean next-token cross-entropy over the scored positions.
     pub fn loss(&self, images: &Tensor, tokens: &Tensor, scored: &Tensor, ctx: &Ctx) -> Result<Tensor> {
-        let (b, t) = tokens.dims2()?;
+        let t = tokens.dim(1)?;
         let prefix = self.encode_image(images, ctx)?;
         let inputs = tokens.narrow(1, 0, t - 1)?;
         let targets = tokens.narrow(1, 1, t - 1)?;
@@ -184,7 +184,6 @@ impl VlmNet {
         let w = scored.narrow(1, 0, t - 1)?;
         let nll = (logp * onehot)?.sum(D::Minus1)?.neg()?;
         let count = w.sum_all()?.to_scalar::<f32>()?.max(1.0) as f64;
-        let _ = b;
         (nll * w)?.sum_all()? / count
     }
 }
