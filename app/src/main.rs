@@ -584,7 +584,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let object = dexdiff_planner::heuristic::object_of_prompt(&prompt)
                 .ok_or_else(|| anyhow::anyhow!("the prompt '{prompt}' names no object (ask 'How to grasp the book?')"))?;
             let img = image::open(&image).map_err(|e| anyhow::anyhow!("{}: {e}", image.display()))?.to_rgb8();
-            let out = p.plan(&spec, &camera, img.width() as usize, img.height() as usize, img.as_raw(), &object)?;
+            let out = p.plan(Some(&spec), &camera, img.width() as usize, img.height() as usize, img.as_raw(), &object)?;
             if cli.json {
                 println!("{}", serde_json::to_string(&serde_json::json!({"planner": p.name(), "answer": out}))?);
             } else {
@@ -593,15 +593,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 if let Some(r) = out.rejected {
                     println!("  the parser rejected the sentence: {r}");
                 }
-                if p.name() == "heuristic" {
-                    let (h, _) = jobs::planner::plan_image(&image, &scenario, &camera, &prompt)?;
-                    for r in &h.readings {
-                        println!(
-                            "  {:>5}: {}",
-                            r.direction.to_string(),
-                            r.structure.map(|s| format!("{s} at {:.3} m", r.distance.unwrap_or(0.0))).unwrap_or_else(|| "nothing within reach".into())
-                        );
-                    }
+                for r in &out.readings {
+                    println!(
+                        "  {:>5}: {}",
+                        r.direction.to_string(),
+                        r.structure.map(|s| format!("{s} at {:.3} m", r.distance.unwrap_or(0.0))).unwrap_or_else(|| "nothing within reach".into())
+                    );
                 }
             }
         }

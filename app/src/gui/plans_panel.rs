@@ -178,21 +178,15 @@ impl PlansPanel {
         std::thread::spawn(move || {
             use crate::jobs::planner::ImagePlanner;
             let object = dexdiff_planner::heuristic::object_of_prompt(&prompt);
-            let answer = |name: &str, needs_spec: bool| -> PlannerAnswer {
+            let answer = |name: &str| -> PlannerAnswer {
                 let t0 = std::time::Instant::now();
                 let failed = |e: String| PlannerAnswer { planner: name.into(), sentence: String::new(), tuple: Err(e), ms: t0.elapsed().as_secs_f64() * 1e3 };
                 let Some(object) = &object else { return failed(format!("the prompt '{prompt}' names no object (ask 'How to grasp the book?')")) };
-                // The heuristic measures through the scene's camera; the VLM needs only the image.
-                let spec = match (&img.spec, needs_spec) {
-                    (Some(s), _) => s.clone(),
-                    (None, true) => return failed("the heuristic planner needs the scene's camera (pick the scene)".into()),
-                    (None, false) => Arc::new(dexdiff_sim::scenarios::load("basic").expect("the built-in scene")),
-                };
                 let planner = match ImagePlanner::load(name, vlm_checkpoint.as_deref()) {
                     Ok(p) => p,
                     Err(e) => return failed(format!("{e:#}")),
                 };
-                match planner.plan(&spec, "front", img.rgb.0, img.rgb.1, &img.rgb.2, object) {
+                match planner.plan(img.spec.as_deref(), "front", img.rgb.0, img.rgb.1, &img.rgb.2, object) {
                     Ok(o) => PlannerAnswer {
                         planner: name.into(),
                         tuple: match o.rejected {
@@ -205,7 +199,7 @@ impl PlansPanel {
                     Err(e) => failed(format!("{e:#}")),
                 }
             };
-            let (vlm, heuristic) = (answer("vlm", false), answer("heuristic", true));
+            let (vlm, heuristic) = (answer("vlm"), answer("heuristic"));
             *answers.lock().unwrap() = vec![vlm, heuristic];
             *running.lock().unwrap() = false;
             ctx.request_repaint();

@@ -20,21 +20,6 @@ pub fn scene_camera(spec: &ScenarioSpec, camera: &str) -> anyhow::Result<(Pinhol
     Ok((Pinhole::look_at(c.pos, c.target, c.fovy), spec.table.height))
 }
 
-/// Runs the heuristic planner on an image file seen by `camera` of `scenario`.
-pub fn plan_image(image: &Path, scenario: &str, camera: &str, prompt: &str) -> anyhow::Result<(HeuristicPlan, f64)> {
-    let img = image::open(image).map_err(|e| anyhow::anyhow!("{}: {e}", image.display()))?.to_rgb8();
-    plan_rgb(img.width() as usize, img.height() as usize, img.as_raw(), scenario, camera, prompt)
-}
-
-/// Runs the heuristic planner on an RGB image seen by `camera` of `scenario`; also how long it took (ms).
-pub fn plan_rgb(width: usize, height: usize, data: &[u8], scenario: &str, camera: &str, prompt: &str) -> anyhow::Result<(HeuristicPlan, f64)> {
-    let spec = dexdiff_sim::scenarios::load(scenario)?;
-    let object = heuristic::object_of_prompt(prompt).ok_or_else(|| anyhow::anyhow!("the prompt '{prompt}' names no object (ask 'How to grasp the book?')"))?;
-    let t0 = std::time::Instant::now();
-    let p = heuristic_on(&spec, camera, width, height, data, &object)?;
-    Ok((p, t0.elapsed().as_secs_f64() * 1e3))
-}
-
 /// The heuristic planner on an image that `camera` of `spec` took: the one place that ties
 /// the planner to a scene's camera model and table height.
 pub fn heuristic_on(spec: &ScenarioSpec, camera: &str, width: usize, height: usize, data: &[u8], object: &str) -> anyhow::Result<HeuristicPlan> {
@@ -64,6 +49,8 @@ pub struct PlannerOutput {
     pub sentence: String,
     pub rejected: Option<String>,
     pub ms: f64,
+    /// The heuristic's reading of each direction (empty for the VLM).
+    pub readings: Vec<heuristic::DirectionReading>,
 }
 
 impl ImagePlanner {
@@ -90,23 +77,25 @@ impl ImagePlanner {
         }
     }
 
-    /// Plans for `object` on an image that `camera` of `spec` took (the VLM needs only the image).
-    pub fn plan(&self, spec: &ScenarioSpec, camera: &str, width: usize, height: usize, data: &[u8], object: &str) -> anyhow::Result<PlannerOutput> {
+    /// Plans for `object` on an image that `camera` of `spec` took. The heuristic measures
+    /// through the scene's camera, so it needs `spec`; the VLM needs only the image.
+    pub fn plan(&self, spec: Option<&ScenarioSpec>, camera: &str, width: usize, height: usize, data: &[u8], object: &str) -> anyhow::Result<PlannerOutput> {
         let t0 = std::time::Instant::now();
-        let (plan, sentence, rejected) = match self {
+        let (plan, sentence, rejected, readings) = match self {
             Self::Heuristic => {
+                let spec = spec.ok_or_else(|| anyhow::anyhow!("the heuristic planner needs the scene's camera (pick the scene)"))?;
                 let p = heuristic_on(spec, camera, width, height, data, object)?;
-                (p.plan, p.sentence, None)
+                (p.plan, p.sentence, None, p.readings)
             }
             Self::Vlm { planner, decoding, .. } => {
                 let a = planner.plan(&Rgb { width, height, data }, &dexdiff_planner::prompt(object), *decoding)?;
                 match a.parsed {
-                    Ok(p) => (p.tuple().cloned(), a.sentence, None),
-                    Err(e) => (None, a.sentence, Some(e.to_string())),
+                    Ok(p) => (p.tuple().cloned(), a.sentence, None, vec![]),
+                    Err(e) => (None, a.sentence, Some(e.to_string()), vec![]),
                 }
             }
         };
-        Ok(PlannerOutput { plan, sentence, rejected, ms: t0.elapsed().as_secs_f64() * 1e3 })
+        Ok(PlannerOutput { plan, sentence, rejected, ms: t0.elapsed().as_secs_f64() * 1e3, readings })
     }
 }
 
@@ -117,7 +106,7 @@ pub fn plan_start_state(env: &mut dexdiff_sim::Env, r: &mut dexdiff_sim::render:
     let cam = env.world.idx.camera("front").ok_or_else(|| anyhow::anyhow!("scene {} has no front camera", env.spec().name))?;
     r.set_view(env.world.model(), dexdiff_sim::render::View::Fixed(cam));
     let img = r.render(&mut env.world.data)?;
-    planner.plan(env.spec(), "front", img.width, img.height, &img.data, &env.spec().object.name)
+    planner.plan(Some(env.spec()), "front", img.width, img.height, &img.data, &env.spec().object.name)
 }
 
 /// The spec of the scene a corpus image shows: the layout's own spec when the record holds
@@ -198,7 +187,7 @@ pub fn eval_planner(job: &EvalPlannerJob, progress: &dyn Progress) -> anyhow::Re
         let reference = human.clone().or(corpus.current_label(row.id)?);
         let object = reference.as_ref().map(|r| r.label.object.clone()).filter(|o| !o.is_empty()).unwrap_or_else(|| "book".into());
         let img = image::open(corpus.image_path(row)).map_err(|e| anyhow::anyhow!("{}: {e}", row.path))?.to_rgb8();
-        let p = planner.plan(&spec, &camera, img.width() as usize, img.height() as usize, img.as_raw(), &object)?;
+        let p = planner.plan(Some(&spec), &camera, img.width() as usize, img.height() as usize, img.as_raw(), &object)?;
         records.push(PlannerRecord {
             image_id: row.id,
             path: row.path.clone(),

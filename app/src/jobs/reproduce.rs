@@ -95,6 +95,16 @@ pub struct Cell {
     pub failures: BTreeMap<String, usize>,
 }
 
+impl Cell {
+    /// planner,method,scenario,episodes,successes,success_rate,ci_low,ci_high,mean_distance_error
+    fn csv(&self) -> String {
+        format!(
+            "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4}",
+            self.planner, self.method, self.scenario, self.episodes, self.successes, self.success_rate, self.ci95.0, self.ci95.1, self.mean_distance_error
+        )
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct ReproduceReport {
     pub out: PathBuf,
@@ -142,9 +152,8 @@ fn run_dir(job: &ReproduceJob, scene: &str, m: Method) -> PathBuf {
 }
 
 /// The configured number of training steps of a method (the preset's unless overridden).
-fn target_steps(job: &ReproduceJob, m: Method) -> anyhow::Result<usize> {
-    let t = train_job(job, "basic", m);
-    Ok(super::train::config_for(&t)?.train.steps)
+fn target_steps(job: &ReproduceJob, scene: &str, m: Method) -> anyhow::Result<usize> {
+    Ok(super::train::config_for(&train_job(job, scene, m))?.train.steps)
 }
 
 fn train_job(job: &ReproduceJob, scene: &str, m: Method) -> super::train::TrainJob {
@@ -165,7 +174,7 @@ fn train_job(job: &ReproduceJob, scene: &str, m: Method) -> super::train::TrainJ
 
 fn trained(job: &ReproduceJob, scene: &str, m: Method) -> bool {
     let ck = run_dir(job, scene, m).join("checkpoint");
-    match (dexdiff_policy::checkpoint::load_meta(&ck), target_steps(job, m)) {
+    match (dexdiff_policy::checkpoint::load_meta(&ck), target_steps(job, scene, m)) {
         (Ok((_, meta)), Ok(steps)) => meta.step >= steps,
         _ => false,
     }
@@ -345,20 +354,7 @@ fn write_generalization(job: &ReproduceJob, cells: &[Cell], ood: &[Cell]) -> any
             c.mean_distance_error,
             base.map(|b| format!("{:.3}", b.mean_distance_error)).unwrap_or_else(|| "-".into())
         )?;
-        writeln!(
-            csv,
-            "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{}",
-            c.planner,
-            c.method,
-            c.scenario,
-            c.episodes,
-            c.successes,
-            c.success_rate,
-            c.ci95.0,
-            c.ci95.1,
-            c.mean_distance_error,
-            base.map(|b| format!("{:.4}", b.success_rate)).unwrap_or_default()
-        )?;
+        writeln!(csv, "{},{}", c.csv(), base.map(|b| format!("{:.4}", b.success_rate)).unwrap_or_default())?;
     }
     let files = vec![job.out.join("generalization.md"), job.out.join("generalization.csv")];
     std::fs::write(&files[0], md)?;
@@ -413,14 +409,8 @@ fn write_tables(job: &ReproduceJob, cells: &[Cell], stages: &[StageTime]) -> any
                     write!(row, " {} {}{} | {:.3}{} |", pct(c.success_rate), ci(c.ci95), p_sr, c.mean_distance_error, p_d)?;
                     writeln!(
                         csv,
-                        "{first},{},{s},{},{},{:.4},{:.4},{:.4},{:.4},{},{}",
-                        m.as_str(),
-                        c.episodes,
-                        c.successes,
-                        c.success_rate,
-                        c.ci95.0,
-                        c.ci95.1,
-                        c.mean_distance_error,
+                        "{},{},{}",
+                        c.csv(),
                         pi.and_then(|i| paper[i].1).map(|v| v.to_string()).unwrap_or_default(),
                         pi.map(|i| paper[i].0.to_string()).unwrap_or_default()
                     )?;
