@@ -22,23 +22,36 @@ struct FakeUr {
     rtde_port: u16,
     dash_port: u16,
     seen: Arc<Mutex<Seen>>,
+    arm: Arc<Mutex<Arm>>,
 }
 
-/// A fake controller: the arm integrates the commanded tool speed over the 0.5 s control
-/// period; after `drop_after` input packages the RTDE connection closes.
+/// The arm of the fake controller: pose, commanded tool speed, controller clock.
+#[derive(Clone, Copy)]
+struct Arm {
+    pose: [f64; 6],
+    speed: [f64; 6],
+    moving: bool,
+    clock: f64,
+}
+
+/// A fake controller, as a UR's RTDE server behaves: after START it streams the state at the
+/// 125 Hz the client asked for, and the arm moves with the last commanded tool speed in real
+/// time until the next command; after `drop_after` input packages the connection closes.
 fn fake_ur(start: [f64; 6], remote: bool, drop_after: Option<usize>) -> FakeUr {
     let rtde = TcpListener::bind("127.0.0.1:0").unwrap();
     let dash = TcpListener::bind("127.0.0.1:0").unwrap();
     let (rtde_port, dash_port) = (rtde.local_addr().unwrap().port(), dash.local_addr().unwrap().port());
     let seen = Arc::new(Mutex::new(Seen::default()));
+    let arm = Arc::new(Mutex::new(Arm { pose: start, speed: [0.0; 6], moving: false, clock: 0.0 }));
     let s = seen.clone();
+    let a = arm.clone();
     std::thread::spawn(move || {
         let Ok((mut c, _)) = rtde.accept() else { return };
-        let mut pose = start;
-        let state = |pose: &[f64; 6]| {
+        let closed = Arc::new(AtomicBool::new(false));
+        let state = |arm: &Arm| {
             let mut p = vec![1u8];
-            p.extend(12.5f64.to_be_bytes());
-            for v in pose {
+            p.extend(arm.clock.to_be_bytes());
+            for v in arm.pose {
                 p.extend(v.to_be_bytes());
             }
             p.extend(ur::ROBOT_MODE_RUNNING.to_be_bytes());
@@ -47,7 +60,10 @@ fn fake_ur(start: [f64; 6], remote: bool, drop_after: Option<usize>) -> FakeUr {
             p
         };
         loop {
-            let Ok((t, p)) = ur::read_packet(&mut c) else { return };
+            let Ok((t, p)) = ur::read_packet(&mut c) else {
+                closed.store(true, Ordering::SeqCst);
+                return;
+            };
             match t {
                 kind::REQUEST_PROTOCOL_VERSION => {
                     s.lock().unwrap().handshake.push(t);
@@ -72,7 +88,30 @@ fn fake_ur(start: [f64; 6], remote: bool, drop_after: Option<usize>) -> FakeUr {
                     s.lock().unwrap().handshake.push(t);
                     ur::write_packet(&mut c, kind::TEXT_MESSAGE, b"synchronization started").unwrap();
                     ur::write_packet(&mut c, t, &[1]).unwrap();
-                    ur::write_packet(&mut c, kind::DATA_PACKAGE, &state(&pose)).unwrap();
+                    // The 125 Hz stream: the arm integrates its speed every 8 ms and reports.
+                    let (mut w, a, closed) = (c.try_clone().unwrap(), a.clone(), closed.clone());
+                    std::thread::spawn(move || {
+                        let dt = 1.0 / 125.0;
+                        let mut last = std::time::Instant::now();
+                        while !closed.load(Ordering::SeqCst) {
+                            let pkg = {
+                                let mut arm = a.lock().unwrap();
+                                let elapsed = last.elapsed().as_secs_f64();
+                                last = std::time::Instant::now();
+                                if arm.moving {
+                                    for i in 0..3 {
+                                        arm.pose[i] += arm.speed[i] * elapsed;
+                                    }
+                                }
+                                arm.clock += dt;
+                                state(&arm)
+                            };
+                            if ur::write_packet(&mut w, kind::DATA_PACKAGE, &pkg).is_err() {
+                                return;
+                            }
+                            std::thread::sleep(Duration::from_secs_f64(dt));
+                        }
+                    });
                 }
                 kind::DATA_PACKAGE => {
                     assert_eq!(p[0], 2, "the input recipe id");
@@ -84,14 +123,13 @@ fn fake_ur(start: [f64; 6], remote: bool, drop_after: Option<usize>) -> FakeUr {
                         g.inputs.len()
                     };
                     if drop_after == Some(n) {
+                        closed.store(true, Ordering::SeqCst);
+                        let _ = c.shutdown(std::net::Shutdown::Both);
                         return;
                     }
-                    if moving {
-                        for i in 0..3 {
-                            pose[i] += v[i] * 0.5;
-                        }
-                    }
-                    ur::write_packet(&mut c, kind::DATA_PACKAGE, &state(&pose)).unwrap();
+                    let mut arm = a.lock().unwrap();
+                    arm.speed = v;
+                    arm.moving = moving;
                 }
                 _ => {}
             }
@@ -117,12 +155,20 @@ fn fake_ur(start: [f64; 6], remote: bool, drop_after: Option<usize>) -> FakeUr {
             }
         }
     });
-    FakeUr { rtde_port, dash_port, seen }
+    FakeUr { rtde_port, dash_port, seen, arm }
 }
 
 fn request() -> PlanRequest {
     let plan = dexdiff_core::PlanTuple::new(dexdiff_core::Direction::Right, "book", dexdiff_core::Structure::Edge);
-    PlanRequest { scenario: "basic".into(), seed: 1, sentence: dexdiff_planner::canonical_sentence(&plan), plan, controller: studio::jobs::sim::SimPolicy::Expert, checkpoint: None, target_return: None }
+    PlanRequest {
+        scenario: "basic".into(),
+        seed: 1,
+        sentence: dexdiff_planner::canonical_sentence(&plan),
+        plan,
+        controller: studio::jobs::sim::SimPolicy::Expert,
+        checkpoint: None,
+        target_return: None,
+    }
 }
 
 /// An approved flow and the arm's start pose matching its preview.
@@ -130,7 +176,12 @@ fn approved(log: &AuditLog) -> (DispatchFlow, [f64; 6]) {
     let mut f = DispatchFlow::propose(log, request(), "planner", "oracle").unwrap();
     let p = f.preview(log, "olga").unwrap().clone();
     f.approve(log, "olga", &f.request.hash(), &p.hash()).unwrap();
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(p.start.tcp_quat[0], p.start.tcp_quat[1], p.start.tcp_quat[2], p.start.tcp_quat[3]));
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        p.start.tcp_quat[0],
+        p.start.tcp_quat[1],
+        p.start.tcp_quat[2],
+        p.start.tcp_quat[3],
+    ));
     let r = q.scaled_axis();
     (f, [p.start.tcp_pos[0], p.start.tcp_pos[1], p.start.tcp_pos[2], r.x, r.y, r.z])
 }
@@ -156,6 +207,18 @@ fn it_connects_reads_the_state_and_refuses_without_remote_control() {
 }
 
 #[test]
+fn the_state_read_is_the_newest_of_the_125_hz_stream() {
+    let fake = fake_ur([0.4, -0.1, 0.3, 0.0, 3.14, 0.0], true, None);
+    let mut link = connect(&fake).unwrap();
+    // A client busy for 300 ms finds ~37 packages waiting; it must not act on the oldest.
+    std::thread::sleep(Duration::from_millis(300));
+    let s = link.state().unwrap();
+    let now = fake.arm.lock().unwrap().clock;
+    assert!(now >= 0.25, "the stream ran: controller clock {now}");
+    assert!(now - s.timestamp <= 0.02, "read the state of t = {} s while the controller is at {now} s", s.timestamp);
+}
+
+#[test]
 fn an_approved_plan_streams_within_the_limits_and_ends_stopped() {
     let log = AuditLog::memory().unwrap();
     let (mut flow, start) = approved(&log);
@@ -163,6 +226,7 @@ fn an_approved_plan_streams_within_the_limits_and_ends_stopped() {
     let mut link = connect(&fake).unwrap();
     let r = flow.dispatch(&log, "olga", &mut link, &AtomicBool::new(false), &mut |_, _| {}).unwrap();
     assert_eq!(flow.stage, Stage::Done, "{r:?}");
+    assert!(r.responses.iter().any(|m| m.contains("close-and-lift was not sent")), "no gripper: the lift is not streamed: {r:?}");
     let seen = fake.seen.lock().unwrap();
     let moving: Vec<_> = seen.inputs.iter().filter(|x| x.1).collect();
     assert!(moving.len() >= 30, "the motion was streamed: {} packages", moving.len());

@@ -7,7 +7,9 @@
 //! `input_double_register_24..29` with `speedl` while `input_int_register_24` is 1. There is
 //! no object perception for the real cell yet, so the policy acts on a simulated twin of the
 //! scene and the arm follows the twin's tool motion (mapped into the base frame, limited in
-//! workspace and speed); the link stops when the arm lags the twin too far.
+//! workspace and speed); the link stops when the arm lags the twin too far. Each speed is held
+//! for one control period before the arm's newest state is compared with the twin. The link
+//! drives no gripper: the twin's closing close-and-lift is not sent.
 
 use super::flow::PlanRequest;
 use super::robot::{load_policy, ExecutionReport, RobotLink, StartState};
@@ -49,13 +51,32 @@ pub fn write_packet(w: &mut impl Write, kind: u8, payload: &[u8]) -> std::io::Re
 pub fn read_packet(r: &mut impl Read) -> std::io::Result<(u8, Vec<u8>)> {
     let mut head = [0u8; 3];
     r.read_exact(&mut head)?;
+    let size = packet_size(&head)?;
+    let mut payload = vec![0u8; size - 3];
+    r.read_exact(&mut payload)?;
+    Ok((head[2], payload))
+}
+
+fn packet_size(head: &[u8]) -> std::io::Result<usize> {
     let size = u16::from_be_bytes([head[0], head[1]]) as usize;
     if size < 3 {
         return Err(std::io::Error::new(std::io::ErrorKind::InvalidData, format!("RTDE package of size {size}")));
     }
-    let mut payload = vec![0u8; size - 3];
-    r.read_exact(&mut payload)?;
-    Ok((head[2], payload))
+    Ok(size)
+}
+
+/// Takes one whole package off the front of `buf`, if all of it has arrived.
+pub fn take_packet(buf: &mut Vec<u8>) -> std::io::Result<Option<(u8, Vec<u8>)>> {
+    if buf.len() < 3 {
+        return Ok(None);
+    }
+    let size = packet_size(buf)?;
+    if buf.len() < size {
+        return Ok(None);
+    }
+    let packet = (buf[2], buf[3..size].to_vec());
+    buf.drain(..size);
+    Ok(Some(packet))
 }
 
 /// The robot state read over RTDE.
@@ -95,6 +116,8 @@ pub fn parse_state(p: &[u8]) -> std::io::Result<UrState> {
 /// The RTDE client: handshake, recipes, state, inputs.
 pub struct Rtde {
     stream: TcpStream,
+    /// Bytes received and not yet taken as a package (a read can end inside one).
+    pending: Vec<u8>,
     output_recipe: u8,
     input_recipe: u8,
     pub messages: Vec<String>,
@@ -110,7 +133,7 @@ impl Rtde {
         let stream = TcpStream::connect_timeout(&addr, timeout).map_err(|e| anyhow::anyhow!("RTDE {host}:{port}: {e}"))?;
         stream.set_read_timeout(Some(timeout))?;
         stream.set_nodelay(true)?;
-        let mut r = Self { stream, output_recipe: 0, input_recipe: 0, messages: vec![] };
+        let mut r = Self { stream, pending: vec![], output_recipe: 0, input_recipe: 0, messages: vec![] };
         let reply = r.request(kind::REQUEST_PROTOCOL_VERSION, &2u16.to_be_bytes())?;
         if reply.first() != Some(&1) {
             anyhow::bail!("RTDE: the controller refused protocol version 2");
@@ -136,11 +159,39 @@ impl Rtde {
         Ok(r)
     }
 
+    /// Reads what the socket has into `pending`: waits for at least one byte when `wait`,
+    /// otherwise takes only what has already arrived. Returns how many bytes came.
+    fn receive(&mut self, wait: bool) -> std::io::Result<usize> {
+        let mut chunk = [0u8; 4096];
+        self.stream.set_nonblocking(!wait)?;
+        let read = self.stream.read(&mut chunk);
+        self.stream.set_nonblocking(false)?;
+        match read {
+            Ok(0) => Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "the controller closed the connection")),
+            Ok(n) => {
+                self.pending.extend_from_slice(&chunk[..n]);
+                Ok(n)
+            }
+            // Only "nothing yet" when not waiting: a waiting read's WouldBlock is its timeout.
+            Err(e) if !wait && e.kind() == std::io::ErrorKind::WouldBlock => Ok(0),
+            Err(e) => Err(e),
+        }
+    }
+
+    fn next_packet(&mut self) -> std::io::Result<(u8, Vec<u8>)> {
+        loop {
+            if let Some(p) = take_packet(&mut self.pending)? {
+                return Ok(p);
+            }
+            self.receive(true)?;
+        }
+    }
+
     /// Sends a request and waits for the reply of the same type (text messages are kept).
     fn request(&mut self, k: u8, payload: &[u8]) -> anyhow::Result<Vec<u8>> {
         write_packet(&mut self.stream, k, payload).map_err(proto)?;
         loop {
-            let (t, p) = read_packet(&mut self.stream).map_err(proto)?;
+            let (t, p) = self.next_packet().map_err(proto)?;
             if t == k {
                 return Ok(p);
             }
@@ -150,14 +201,25 @@ impl Rtde {
         }
     }
 
-    /// The next state the controller sends.
+    /// The newest state: the controller streams at 125 Hz and a client that reads less often
+    /// finds a backlog, so this waits for one data package, then takes every package that has
+    /// already arrived and returns the last one.
     pub fn state(&mut self) -> anyhow::Result<UrState> {
+        let mut newest = None;
         loop {
-            let (t, p) = read_packet(&mut self.stream).map_err(proto)?;
-            match t {
-                kind::DATA_PACKAGE if p.first() == Some(&self.output_recipe) => return parse_state(&p).map_err(proto),
-                kind::TEXT_MESSAGE => self.messages.push(String::from_utf8_lossy(&p).to_string()),
-                _ => {}
+            while let Some((t, p)) = take_packet(&mut self.pending).map_err(proto)? {
+                match t {
+                    kind::DATA_PACKAGE if p.first() == Some(&self.output_recipe) => newest = Some(parse_state(&p).map_err(proto)?),
+                    kind::TEXT_MESSAGE => self.messages.push(String::from_utf8_lossy(&p).to_string()),
+                    _ => {}
+                }
+            }
+            match newest {
+                Some(s) if self.receive(false).map_err(proto)? == 0 => return Ok(s),
+                Some(_) => {}
+                None => {
+                    self.receive(true).map_err(proto)?;
+                }
             }
         }
     }
@@ -294,12 +356,7 @@ impl RobotLink for Ur5eLink {
         let s = self.rtde.state()?;
         let q = nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(s.tcp_pose[3], s.tcp_pose[4], s.tcp_pose[5]));
         let base = |i| s.tcp_pose[i] - self.sim_to_base[i];
-        Ok(StartState {
-            object_pos: [f64::NAN; 3],
-            object_quat: [f64::NAN; 4],
-            tcp_pos: [base(0), base(1), base(2)],
-            tcp_quat: [q.w, q.i, q.j, q.k],
-        })
+        Ok(StartState { object_pos: [f64::NAN; 3], object_quat: [f64::NAN; 4], tcp_pos: [base(0), base(1), base(2)], tcp_quat: [q.w, q.i, q.j, q.k] })
     }
 
     fn execute(&mut self, plan: &PlanRequest, stop: &AtomicBool, on_step: &mut dyn FnMut(usize, f64)) -> anyhow::Result<ExecutionReport> {
@@ -313,13 +370,27 @@ impl RobotLink for Ur5eLink {
         for step in 0..horizon {
             if stop.load(Ordering::SeqCst) {
                 responses.push(format!("stop: {}", self.stop()?));
-                return Ok(ExecutionReport { steps: step, success: None, distance_error: twin.current_errors().2, episode_return: 0.0, stopped: true, responses });
+                return Ok(ExecutionReport {
+                    steps: step,
+                    success: None,
+                    distance_error: twin.current_errors().2,
+                    episode_return: 0.0,
+                    stopped: true,
+                    responses,
+                });
             }
             let before = twin.tcp_pose().pos;
             let (a, _, _) = actor.act(&twin, &obs, prev)?;
             let r = twin.step(&a)?;
             prev = Some(r.reward);
             obs = r.obs;
+            if r.episode.is_some() {
+                // The twin's last step ran its scripted close-and-lift. This link drives no
+                // gripper, so that motion is not sent: the arm stops at the grasp pose.
+                responses.push("the twin's close-and-lift was not sent (this link drives no gripper)".into());
+                on_step(step + 1, r.distance_error);
+                break;
+            }
             let after = twin.tcp_pose().pos;
             // The twin's tool motion over this period → a speed, within the limits.
             let target = self.to_base([after.x, after.y, after.z]);
@@ -327,15 +398,20 @@ impl RobotLink for Ur5eLink {
                 responses.push(format!("stop: {}", self.stop()?));
                 anyhow::bail!("action {step}: the tool would leave the workspace at {target:?}; stopped");
             }
-            let v = clamp_norm([(after.x - before.x) / self.period, (after.y - before.y) / self.period, (after.z - before.z) / self.period], self.limits.max_speed);
+            let v =
+                clamp_norm([(after.x - before.x) / self.period, (after.y - before.y) / self.period, (after.z - before.z) / self.period], self.limits.max_speed);
             let w = clamp_norm([a[3], a[4], a[5]].map(|x| x * twin.spec().controller.max_rotation / self.period), self.limits.max_angular_speed);
             // A lost connection ends the motion here: nothing more is sent.
+            let sent_at = std::time::Instant::now();
             if let Err(e) = self.rtde.send_speed([v[0], v[1], v[2], w[0], w[1], w[2]], true) {
                 self.moving = false;
                 anyhow::bail!("connection to the UR5e lost after {step} actions ({e}); the controller's RTDE watchdog stops the program");
             }
             self.moving = true;
             self.sent += 1;
+            // The arm applies this speed for one control period; then its newest state is
+            // compared with where the twin went.
+            std::thread::sleep(Duration::from_secs_f64(self.period).saturating_sub(sent_at.elapsed()));
             let s = match self.rtde.state() {
                 Ok(s) => s,
                 Err(e) => {
@@ -343,8 +419,8 @@ impl RobotLink for Ur5eLink {
                     anyhow::bail!("connection to the UR5e lost after {} actions ({e}); nothing more was sent", step + 1);
                 }
             };
-            let lag = (0..3).map(|i| (s.tcp_pose[i] - self.to_base([before.x, before.y, before.z])[i]).powi(2)).sum::<f64>().sqrt();
-            if lag > self.limits.max_tracking_error + self.limits.max_speed * self.period {
+            let lag = (0..3).map(|i| (s.tcp_pose[i] - target[i]).powi(2)).sum::<f64>().sqrt();
+            if lag > self.limits.max_tracking_error {
                 responses.push(format!("stop: {}", self.stop()?));
                 anyhow::bail!("action {step}: the arm is {lag:.3} m from the planned path; stopped");
             }
@@ -353,9 +429,6 @@ impl RobotLink for Ur5eLink {
                 anyhow::bail!("action {step}: the robot left normal operation (robot_mode {}, safety_mode {})", s.robot_mode, s.safety_mode);
             }
             on_step(step + 1, r.distance_error);
-            if r.episode.is_some() {
-                break;
-            }
         }
         responses.push(format!("motion done: {}", self.stop()?));
         Ok(ExecutionReport { steps: twin.step_count, success: None, distance_error: twin.current_errors().2, episode_return: 0.0, stopped: false, responses })
