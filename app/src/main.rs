@@ -265,8 +265,10 @@ enum Job {
         planner_checkpoint: Option<PathBuf>,
         #[arg(long, default_value = "cpu")]
         preset: String,
-        #[arg(long)]
-        steps: Option<usize>,
+        /// Training steps (the preset's when absent): N for every method, or METHOD=N for one
+        /// (repeatable, e.g. `--steps 15000 --steps dt=2200`).
+        #[arg(long = "steps", value_parser = parse_steps)]
+        steps: Vec<(Option<dexdiff_policy::Method>, usize)>,
         #[arg(long, default_value_t = 400)]
         collect_episodes: usize,
         #[arg(long, default_value_t = 35)]
@@ -479,6 +481,16 @@ fn parse_method(s: &str) -> Result<dexdiff_policy::Method, String> {
     s.parse()
 }
 
+/// `N` (every method) or `METHOD=N`.
+fn parse_steps(s: &str) -> Result<(Option<dexdiff_policy::Method>, usize), String> {
+    let (method, n) = match s.split_once('=') {
+        Some((m, n)) => (Some(parse_method(m.trim())?), n),
+        None => (None, s),
+    };
+    let n = n.trim().parse::<usize>().map_err(|e| format!("'{s}': the number of steps: {e}"))?;
+    Ok((method, n))
+}
+
 fn main() {
     let cli = Cli::parse();
     if let Err(e) = run(cli) {
@@ -627,7 +639,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 planners: if planners.is_empty() { vec!["vlm".into(), "heuristic".into()] } else { planners },
                 planner_checkpoint,
                 preset,
-                steps,
+                steps: steps.iter().rev().find(|(m, _)| m.is_none()).map(|(_, n)| *n),
+                method_steps: steps.iter().filter_map(|(m, n)| m.map(|m| (m.as_str().to_string(), *n))).collect(),
                 collect_episodes,
                 episodes,
                 seed,

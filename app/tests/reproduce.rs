@@ -40,6 +40,8 @@ fn a_tiny_reproduce_writes_tables_consistent_with_its_episodes_and_resumes() {
         "tiny",
         "--steps",
         "20",
+        "--steps",
+        "bc=30",
         "--collect-episodes",
         "3",
         "--episodes",
@@ -67,6 +69,8 @@ fn a_tiny_reproduce_writes_tables_consistent_with_its_episodes_and_resumes() {
         let rate: f64 = r[5].parse().unwrap();
         assert!(lo <= rate && rate <= hi && (0.0..=1.0).contains(&lo) && hi <= 1.0, "Wilson interval {lo}..{hi} around {rate}");
         assert!(!r[9].is_empty() || r[1] == "bc", "the paper's success rate is beside ours: {r:?}");
+        let steps = if r[1] == "bc" { "30" } else { "20" };
+        assert_eq!(r[11], steps, "each run trained for its method's steps: {r:?}");
     }
     // The planner table pools the scenes of each (planner, method).
     let pcsv = std::fs::read_to_string(dir.join("results/planners.csv")).unwrap();

@@ -26,7 +26,12 @@ pub struct ReproduceJob {
     pub planners: Vec<String>,
     pub planner_checkpoint: Option<PathBuf>,
     pub preset: String,
+    /// Training steps of every method (the preset's when None)...
     pub steps: Option<usize>,
+    /// ...unless this names the method: the methods' costs per step differ up to 40× here, so
+    /// an equal-compute comparison gives each its own count.
+    #[serde(default)]
+    pub method_steps: BTreeMap<String, usize>,
     /// Episodes collected per scene when its dataset is missing.
     pub collect_episodes: usize,
     /// Closed-loop episodes per (planner, method, scene).
@@ -91,6 +96,8 @@ pub struct Cell {
     pub success_rate: f64,
     pub ci95: (f64, f64),
     pub mean_distance_error: f64,
+    /// Steps the evaluated run was trained for (from its checkpoint).
+    pub train_steps: Option<usize>,
     /// Failed episodes by the phase that failed.
     pub failures: BTreeMap<String, usize>,
 }
@@ -162,7 +169,7 @@ fn train_job(job: &ReproduceJob, scene: &str, m: Method) -> super::train::TrainJ
         data: job.data.join(scene),
         out: run_dir(job, scene, m),
         preset: job.preset.clone(),
-        steps: job.steps,
+        steps: job.method_steps.get(m.as_str()).copied().or(job.steps),
         batch_size: None,
         lr: None,
         checkpoint_every: None,
@@ -322,6 +329,7 @@ fn evaluate(
             success_rate: report.success_rate,
             ci95: report.ci95,
             mean_distance_error: report.mean_distance_error,
+            train_steps: dexdiff_policy::checkpoint::load_meta(&run_dir(job, scene, *m).join("checkpoint")).ok().map(|(_, meta)| meta.step),
             failures,
         });
         progress.advance(1);
@@ -381,8 +389,9 @@ fn write_tables(job: &ReproduceJob, cells: &[Cell], stages: &[StageTime]) -> any
     let cell = |p: &str, m: Method, s: &str| cells.iter().find(|c| c.planner == p && c.method == m.as_str() && c.scenario == s);
     let first = job.planners[0].as_str();
     let mut md = String::new();
-    let mut csv =
-        String::from("planner,method,scenario,episodes,successes,success_rate,ci_low,ci_high,mean_distance_error,paper_success_rate,paper_distance_error\n");
+    let mut csv = String::from(
+        "planner,method,scenario,episodes,successes,success_rate,ci_low,ci_high,mean_distance_error,paper_success_rate,paper_distance_error,train_steps\n",
+    );
     writeln!(md, "# Table 1: closed-loop success with the {first} planner\n")?;
     writeln!(md, "{} episodes per cell, seed {}, preset `{}`. Success rate (SR) with its Wilson 95% interval; D = 25·ΔT + 4·ΔR (ΔT m, ΔR rad) between the gripper and the goal grasp pose at the end of the horizon, the paper's α₁ = 25, α₂ = 4 (the paper prints it negated, as a reward). Paper numbers in parentheses.\n", job.episodes, job.seed, job.preset)?;
     let mut header = String::from("| method |");
@@ -409,10 +418,11 @@ fn write_tables(job: &ReproduceJob, cells: &[Cell], stages: &[StageTime]) -> any
                     write!(row, " {} {}{} | {:.3}{} |", pct(c.success_rate), ci(c.ci95), p_sr, c.mean_distance_error, p_d)?;
                     writeln!(
                         csv,
-                        "{},{},{}",
+                        "{},{},{},{}",
                         c.csv(),
                         pi.and_then(|i| paper[i].1).map(|v| v.to_string()).unwrap_or_default(),
-                        pi.map(|i| paper[i].0.to_string()).unwrap_or_default()
+                        pi.map(|i| paper[i].0.to_string()).unwrap_or_default(),
+                        c.train_steps.map(|v| v.to_string()).unwrap_or_default()
                     )?;
                 }
                 None => write!(row, " - | - |")?,
@@ -423,6 +433,14 @@ fn write_tables(job: &ReproduceJob, cells: &[Cell], stages: &[StageTime]) -> any
         let pa = if paper_avg.len() == 4 { format!(" ({:.2})", paper_avg.iter().sum::<f64>() / 4.0) } else { " (-)".into() };
         writeln!(row, " {} {} {k}/{n}{pa} |", pct(p), ci(w))?;
         md.push_str(&row);
+    }
+    // Training budget of each evaluated run.
+    writeln!(md, "\n## Training steps of each run\n")?;
+    writeln!(md, "| method | {} |\n|---|{}", job.scenarios.join(" | "), "---|".repeat(job.scenarios.len()))?;
+    for &m in &job.methods {
+        let steps: Vec<String> =
+            job.scenarios.iter().map(|s| cell(first, m, s).and_then(|c| c.train_steps).map(|v| v.to_string()).unwrap_or_else(|| "-".into())).collect();
+        writeln!(md, "| {} | {} |", m.as_str(), steps.join(" | "))?;
     }
     // Failure phases.
     writeln!(md, "\n## Where the failures happened ({first} planner, all scenes)\n")?;
