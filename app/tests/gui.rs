@@ -571,8 +571,11 @@ fn the_plans_panel_runs_both_planners_and_opens_a_disagreement() {
     let t = answers.iter().find_map(|a| a.tuple.clone().ok().flatten()).expect("a planner proposes a plan");
     assert!(h.query_by_label(&t.to_string()).is_some(), "the tuple is shown");
     // Clicking the tuple shows its goal pose and the return-to-go it implies.
+    // The preview rollout runs on a worker: the window keeps drawing meanwhile.
     h.get_by_label(&t.to_string()).click();
-    h.run_steps(3);
+    h.run_steps(2);
+    assert!(app(&h).plans.explaining() || app(&h).plans.preview_rtg.is_some());
+    wait_for(&mut h, "the plan's preview", 60, |a| !a.plans.explaining());
     assert!(app(&h).plans.preview_rtg.as_ref().is_some_and(|r| !r.is_empty()), "{:?}", app(&h).plans.message);
     // The batches over the corpus, run as jobs; the disagreements open one by one.
     h.get_by_label("Run the vlm planner over the corpus").click();
@@ -630,7 +633,7 @@ fn the_plans_panel_takes_the_rollout_image_and_previews_with_a_policy() {
     h.run_steps(2);
     let t = app(&h).plans.answers.lock().unwrap().iter().find(|a| a.planner == "heuristic").unwrap().tuple.clone().unwrap().unwrap();
     h.get_by_label(&t.to_string()).click();
-    h.run_steps(3);
+    wait_for(&mut h, "the plan's preview", 60, |a| !a.plans.explaining() && a.plans.preview_rtg.is_some());
     // The preview ran the checkpoint (its target return is shown) although the dataset is missing.
     assert!(app(&h).plans.policy_target.is_some());
     assert!(app(&h).plans.preview_rtg.as_ref().is_some_and(|r| !r.is_empty()));

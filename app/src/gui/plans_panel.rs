@@ -91,6 +91,7 @@ pub struct PlansPanel {
     pub batch_job: Option<(usize, String)>,
     pub sort_by: usize,
     texture: Option<(PathBuf, egui::TextureHandle)>,
+    explained: Arc<Mutex<Explaining>>,
 }
 
 fn load_rgb(path: &std::path::Path) -> Result<Arc<(usize, usize, Vec<u8>)>, String> {
@@ -206,75 +207,48 @@ impl PlansPanel {
         });
     }
 
-    /// The goal pose, the return-to-go curves and the preview for `plan`.
-    fn explain(&mut self, settings: &PlansSettings, plan: &PlanTuple) {
-        let Some(img) = &self.image else { return };
+    /// Starts working out the goal pose, the return-to-go curves and the preview rollout of
+    /// `plan` on a worker thread (a rollout takes seconds; the window keeps drawing).
+    fn explain(&mut self, settings: &PlansSettings, plan: &PlanTuple, ctx: &egui::Context) {
+        let Some(img) = self.image.clone() else { return };
         self.overlay = None;
         self.preview_rtg = None;
-        if let (Some(scene), Some(seed)) = (&img.scene, img.seed) {
-            let r = (|| -> anyhow::Result<_> {
-                // The image's own spec (a randomized layout's), else the named scene.
-                let spec = match &img.spec {
-                    Some(s) => (**s).clone(),
-                    None => dexdiff_sim::scenarios::load(scene)?,
-                };
-                let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec: spec.clone(), robot: dexdiff_sim::RobotSource::Builtin })?;
-                env.reset_with_plan(seed, plan.clone())?;
-                let (cam, _) = crate::jobs::planner::scene_camera(&spec, "front")?;
-                let (w, h) = (img.rgb.0, img.rgb.1);
-                let goal = cam.project(w, h, &env.goal_pose_world().pos);
-                let obj = cam.project(w, h, &env.object_pose().pos);
-                // The preview: the policy (conditioned on this plan and its target return) or
-                // the scripted expert executing the plan from this very start.
-                let checkpoint = (!settings.checkpoint.trim().is_empty()).then(|| PathBuf::from(settings.checkpoint.trim()));
-                let controller = if checkpoint.is_some() { crate::jobs::sim::SimPolicy::Policy } else { crate::jobs::sim::SimPolicy::Expert };
-                let req = crate::dispatch::PlanRequest {
-                    scenario: scene.clone(),
-                    seed,
-                    plan: plan.clone(),
-                    sentence: String::new(),
-                    controller,
-                    checkpoint,
-                    target_return: None,
-                };
-                let policy = crate::dispatch::robot::load_policy(&req)?;
-                let target = policy.as_ref().map(|p| p.meta.target_return);
-                let mut rewards = vec![];
-                crate::dispatch::robot::run_closed_loop(&mut env, &req, policy, &std::sync::atomic::AtomicBool::new(false), &mut |_, _, r| rewards.push(r))?;
-                self.policy_target = target;
-                let r32: Vec<f32> = rewards.iter().map(|&x| x as f32).collect();
-                Ok((goal, obj, dexdiff_core::dataset::returns_to_go(&r32).into_iter().map(|v| v as f64).collect::<Vec<_>>()))
-            })();
-            match r {
-                Ok((goal, obj, rtg)) => {
-                    self.overlay = Some((goal, obj));
-                    self.preview_rtg = Some(rtg);
-                }
-                Err(e) => self.message = Some(format!("{e:#}")),
-            }
-        }
         self.dataset_curves.clear();
         self.target_return = None;
-        match dexdiff_core::dataset::Dataset::open(std::path::Path::new(&settings.dataset)) {
-            Ok(ds) => {
-                let strategy = plan.to_string();
-                let eps = ds.episodes_with(Some(&strategy));
-                let mut best: Vec<f64> = vec![];
-                for e in eps.iter().take(60) {
-                    let curve: Vec<f64> = ds.rtg[e.from_index..e.from_index + e.length].iter().map(|&v| v as f64).collect();
-                    if e.success {
-                        best.push(curve[0]);
-                    }
-                    self.dataset_curves.push((e.success, curve));
-                }
-                // The target return a GCAD checkpoint trained on this data is given: the best returns.
-                best.sort_by(|a, b| b.total_cmp(a));
-                self.target_return = best.first().copied();
-                if eps.is_empty() {
-                    self.message = Some(format!("{} has no episodes of {strategy}", settings.dataset));
-                }
-            }
-            Err(e) => self.message = Some(format!("{e}")),
+        self.policy_target = None;
+        let (slot, settings, plan, ctx) = (self.explained.clone(), settings.clone(), plan.clone(), ctx.clone());
+        *slot.lock().unwrap() = Explaining::Running;
+        std::thread::spawn(move || {
+            let e = explanation(&img, &settings, &plan);
+            *slot.lock().unwrap() = Explaining::Done(img.path.clone(), Box::new(e));
+            ctx.request_repaint();
+        });
+    }
+
+    /// True while a plan's preview is being worked out.
+    pub fn explaining(&self) -> bool {
+        matches!(*self.explained.lock().unwrap(), Explaining::Running)
+    }
+
+    /// Takes a finished explanation, if it is of the image still shown.
+    fn take_explanation(&mut self) {
+        let mut slot = self.explained.lock().unwrap();
+        if !matches!(*slot, Explaining::Done(..)) {
+            return;
+        }
+        let Explaining::Done(path, e) = std::mem::take(&mut *slot) else { unreachable!() };
+        drop(slot);
+        if self.image.as_ref().map(|i| &i.path) != Some(&path) {
+            return;
+        }
+        let e = *e;
+        self.overlay = e.overlay;
+        self.preview_rtg = e.preview_rtg;
+        self.policy_target = e.policy_target;
+        self.dataset_curves = e.dataset_curves;
+        self.target_return = e.target_return;
+        if !e.messages.is_empty() {
+            self.message = Some(e.messages.join("; "));
         }
     }
 
@@ -286,6 +260,7 @@ impl PlansPanel {
         snap: &super::rollout::RolloutSnapshot,
         cmds: &mut Vec<Command>,
     ) {
+        self.take_explanation();
         // The batch job's report, once it is done.
         if let Some((id, planner)) = self.batch_job.clone() {
             if let Some(out) = runner.get(id).and_then(|j| j.output()) {
@@ -337,6 +312,10 @@ impl PlansPanel {
             }
             if *self.running.lock().unwrap() {
                 ui.spinner();
+            }
+            if self.explaining() {
+                ui.spinner();
+                ui.label("previewing the plan");
             }
             let l = ui.label("Dataset (RTG)").id;
             ui.add(egui::TextEdit::singleline(&mut settings.dataset).desired_width(120.0)).labelled_by(l);
@@ -430,7 +409,7 @@ impl PlansPanel {
             }
         });
         if let Some(t) = explain {
-            self.explain(settings, &t);
+            self.explain(settings, &t, ui.ctx());
         }
         if !self.dataset_curves.is_empty() || self.preview_rtg.is_some() {
             match (self.policy_target, self.target_return) {
@@ -576,4 +555,95 @@ fn confusion(ui: &mut egui::Ui, c: &std::collections::BTreeMap<String, std::coll
             ui.end_row();
         }
     });
+}
+
+/// The state of the plan explanation worker.
+#[derive(Default)]
+enum Explaining {
+    #[default]
+    Idle,
+    Running,
+    /// For the image at this path.
+    Done(PathBuf, Box<Explanation>),
+}
+
+/// What a chosen plan means, worked out off the UI thread.
+#[derive(Default)]
+struct Explanation {
+    overlay: Option<(Option<(f64, f64)>, Option<(f64, f64)>)>,
+    preview_rtg: Option<Vec<f64>>,
+    policy_target: Option<f64>,
+    dataset_curves: Vec<(bool, Vec<f64>)>,
+    target_return: Option<f64>,
+    messages: Vec<String>,
+}
+
+/// The goal pose (re-simulated from the image's scene and seed, projected with its camera),
+/// the preview rollout's return-to-go, and the dataset's episodes of the same strategy.
+fn explanation(img: &PlanImage, settings: &PlansSettings, plan: &PlanTuple) -> Explanation {
+    let mut out = Explanation::default();
+    if let (Some(scene), Some(seed)) = (&img.scene, img.seed) {
+        let r = (|| -> anyhow::Result<_> {
+            // The image's own spec (a randomized layout's), else the named scene.
+            let spec = match &img.spec {
+                Some(s) => (**s).clone(),
+                None => dexdiff_sim::scenarios::load(scene)?,
+            };
+            let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec: spec.clone(), robot: dexdiff_sim::RobotSource::Builtin })?;
+            env.reset_with_plan(seed, plan.clone())?;
+            let (cam, _) = crate::jobs::planner::scene_camera(&spec, "front")?;
+            let (w, h) = (img.rgb.0, img.rgb.1);
+            let goal = cam.project(w, h, &env.goal_pose_world().pos);
+            let obj = cam.project(w, h, &env.object_pose().pos);
+            // The preview: the policy (conditioned on this plan and its target return) or
+            // the scripted expert executing the plan from this very start.
+            let checkpoint = (!settings.checkpoint.trim().is_empty()).then(|| PathBuf::from(settings.checkpoint.trim()));
+            let controller = if checkpoint.is_some() { crate::jobs::sim::SimPolicy::Policy } else { crate::jobs::sim::SimPolicy::Expert };
+            let req = crate::dispatch::PlanRequest {
+                scenario: scene.clone(),
+                seed,
+                plan: plan.clone(),
+                sentence: String::new(),
+                controller,
+                checkpoint,
+                target_return: None,
+            };
+            let policy = crate::dispatch::robot::load_policy(&req)?;
+            let target = policy.as_ref().map(|p| p.meta.target_return);
+            let mut rewards = vec![];
+            crate::dispatch::robot::run_closed_loop(&mut env, &req, policy, &std::sync::atomic::AtomicBool::new(false), &mut |_, _, r| rewards.push(r))?;
+            let r32: Vec<f32> = rewards.iter().map(|&x| x as f32).collect();
+            Ok((goal, obj, target, dexdiff_core::dataset::returns_to_go(&r32).into_iter().map(|v| v as f64).collect::<Vec<_>>()))
+        })();
+        match r {
+            Ok((goal, obj, target, rtg)) => {
+                out.overlay = Some((goal, obj));
+                out.preview_rtg = Some(rtg);
+                out.policy_target = target;
+            }
+            Err(e) => out.messages.push(format!("{e:#}")),
+        }
+    }
+    match dexdiff_core::dataset::Dataset::open(std::path::Path::new(&settings.dataset)) {
+        Ok(ds) => {
+            let strategy = plan.to_string();
+            let eps = ds.episodes_with(Some(&strategy));
+            let mut best: Vec<f64> = vec![];
+            for e in eps.iter().take(60) {
+                let curve: Vec<f64> = ds.rtg[e.from_index..e.from_index + e.length].iter().map(|&v| v as f64).collect();
+                if e.success {
+                    best.push(curve[0]);
+                }
+                out.dataset_curves.push((e.success, curve));
+            }
+            // The target return a GCAD checkpoint trained on this data is given: the best returns.
+            best.sort_by(|a, b| b.total_cmp(a));
+            out.target_return = best.first().copied();
+            if eps.is_empty() {
+                out.messages.push(format!("{} has no episodes of {strategy}", settings.dataset));
+            }
+        }
+        Err(e) => out.messages.push(format!("{e}")),
+    }
+    out
 }
