@@ -4,20 +4,30 @@
 # with the cpu preset on all of it (both strategies, good and bad), and copies the EMA
 # weights, config and normalizer. About 23 minutes per scene on one core; scenes run two at
 # a time. Usage: bash scripts/train-default-models.sh [SCENE ...]   (default: all four)
+# METHOD=dt retrains the shipped Decision Transformers instead (assets/models/<scene>-dt,
+# 2 200 steps as in results/reproduce, about 14 minutes per scene).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
 cargo build --release --locked -p studio
 studio=./target/release/studio
+method=${METHOD:-gcad}
+case "$method" in gcad|dt) ;; *) echo "METHOD must be gcad or dt (got '$method')" >&2; exit 2 ;; esac
 scenes=("$@")
 [ ${#scenes[@]} -eq 0 ] && scenes=(basic empty broad surround)
 train() {
   local s=$1
   [ -f "data/$s/meta/info.json" ] || "$studio" --headless collect --scenario "$s" --episodes 400 --out "data/$s" --threads 1
-  "$studio" --headless train --method gcad --data "data/$s" --out "runs/$s-gcad-all" --checkpoint-every 5000
-  mkdir -p "assets/models/$s-gcad"
-  cp "runs/$s-gcad-all/checkpoint/"{config.json,meta.json,normalizer.json,model.safetensors} "assets/models/$s-gcad/"
-  echo "shipped assets/models/$s-gcad"
+  if [ "$method" = dt ]; then
+    "$studio" --headless train --method dt --data "data/$s" --out "runs/reproduce/$s-dt" --steps 2200 --seed 0
+    local run="runs/reproduce/$s-dt"
+  else
+    "$studio" --headless train --method gcad --data "data/$s" --out "runs/$s-gcad-all" --checkpoint-every 5000
+    local run="runs/$s-gcad-all"
+  fi
+  mkdir -p "assets/models/$s-$method"
+  cp "$run/checkpoint/"{config.json,meta.json,normalizer.json,model.safetensors} "assets/models/$s-$method/"
+  echo "shipped assets/models/$s-$method"
 }
 i=0
 for s in "${scenes[@]}"; do

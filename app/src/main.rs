@@ -166,9 +166,12 @@ enum Job {
         what: Option<EvalWhat>,
         #[arg(long, default_value = "basic")]
         scenario: String,
-        /// The policy run or checkpoint (default: the GCAD model that ships for the scene).
+        /// The policy run or checkpoint (default: the model of --method that ships for the scene).
         #[arg(long)]
         checkpoint: Option<PathBuf>,
+        /// Without --checkpoint: which shipped model (gcad or dt: assets/models/<scene>-<method>).
+        #[arg(long, value_parser = parse_method, default_value = "gcad")]
+        method: dexdiff_policy::Method,
         /// Who chooses each episode's plan from its start image: oracle (the scene's designed
         /// plan), heuristic or vlm (ignored when --plan is given).
         #[arg(long, default_value = "oracle")]
@@ -554,10 +557,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{} (merged from {} reports)", jobs::eval::summary(&r), reports.len());
             }
         }
-        Job::Eval { what: None, scenario, checkpoint, planner, planner_checkpoint, episodes, seed, plan, shard, threads, sampler, inference_steps, out } => {
-            let checkpoint = checkpoint
-                .or_else(|| jobs::eval::default_checkpoint(&scenario))
-                .ok_or_else(|| anyhow::anyhow!("eval needs --checkpoint RUN (no default model ships for '{scenario}')"))?;
+        Job::Eval { what: None, scenario, checkpoint, method, planner, planner_checkpoint, episodes, seed, plan, shard, threads, sampler, inference_steps, out } => {
+            let checkpoint = checkpoint.or_else(|| jobs::eval::shipped_model(&scenario, method)).ok_or_else(|| {
+                anyhow::anyhow!("eval needs --checkpoint RUN (no {} model ships for '{scenario}' in assets/models)", method.as_str())
+            })?;
             let shard = jobs::eval::parse_shard(&shard)?;
             let checkpoint = jobs::eval::checkpoint_dir(checkpoint);
             let sampler = sampler.map(|s| (s, inference_steps));

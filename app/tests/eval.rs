@@ -53,4 +53,11 @@ fn the_shipped_default_model_loads_for_its_scene() {
     assert_eq!(p.meta.episodes, 400, "trained on the whole 400-episode basic dataset");
     assert!(p.meta.target_return > 0.0);
     assert_eq!(studio::jobs::eval::default_checkpoint("no-such-scene"), None);
+    // The Decision Transformer ships too (the best policy of results/reproduce) for every scene.
+    for scene in ["basic", "empty", "broad", "surround"] {
+        let dir = studio::jobs::eval::shipped_model(scene, dexdiff_policy::Method::Dt).unwrap_or_else(|| panic!("assets/models/{scene}-dt ships"));
+        let p = dexdiff_policy::Policy::load(&dir, Some(dexdiff_policy::Method::Dt)).unwrap();
+        assert_eq!(p.meta.episodes, 400, "{scene}");
+        assert!(dexdiff_policy::Policy::load(&dir, Some(dexdiff_policy::Method::Gcad)).is_err(), "a DT checkpoint is refused as GCAD");
+    }
 }

@@ -77,7 +77,13 @@ pub fn checkpoint_dir(p: PathBuf) -> PathBuf {
 /// The GCAD checkpoint that ships for a built-in scene (`assets/models/<scene>-gcad`), if any.
 /// `scripts/train-default-models.sh` retrains them.
 pub fn default_checkpoint(scene: &str) -> Option<PathBuf> {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models").join(format!("{scene}-gcad"));
+    shipped_model(scene, dexdiff_policy::Method::Gcad)
+}
+
+/// The model of `method` that ships for a built-in scene (`assets/models/<scene>-<method>`):
+/// GCAD and DT ship for all four.
+pub fn shipped_model(scene: &str, method: dexdiff_policy::Method) -> Option<PathBuf> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models").join(format!("{scene}-{}", method.as_str()));
     dir.join("config.json").is_file().then_some(dir)
 }
 
