@@ -458,8 +458,9 @@ fn an_operator_previews_approves_dispatches_and_stops_a_plan() {
     let mut h = harness(st);
     h.run_steps(2);
     assert!(h.query_by_label_contains("does not replace the robot's hardware emergency stop").is_some());
+    // The planner works on a worker thread; the plan is queued when it answers.
     h.get_by_label("Propose").click();
-    h.run_steps(3);
+    wait_for(&mut h, "the proposal", 60, |a| !a.dispatch.proposing() && !a.dispatch.queue.is_empty());
     let stage = |h: &Harness<'_, App>| app(h).dispatch.queue[0].flow.lock().unwrap().stage;
     assert_eq!(stage(&h), studio::dispatch::Stage::Proposed);
     // Dispatch is not offered before an approval.

@@ -60,6 +60,20 @@ pub struct DispatchPanel {
     pub stop: Arc<AtomicBool>,
     pub audit_view: Vec<AuditEntry>,
     last_audit: Option<std::time::Instant>,
+    proposal: Arc<Mutex<Proposal>>,
+}
+
+/// A plan plus its sentence and the start image, or why there is none.
+type Proposed = Result<(dexdiff_core::PlanTuple, String, Option<egui::ColorImage>), String>;
+
+/// The state of the proposal worker.
+#[derive(Default)]
+enum Proposal {
+    #[default]
+    Idle,
+    Running,
+    /// With the settings it was made for.
+    Done(DispatchSettings, Proposed),
 }
 
 fn start_image(scenario: &str, seed: u64) -> anyhow::Result<egui::ColorImage> {
@@ -91,7 +105,14 @@ impl DispatchPanel {
         }
     }
 
-    fn push(&mut self, settings: &DispatchSettings, plan: dexdiff_core::PlanTuple, sentence: String, source: &str) -> anyhow::Result<()> {
+    fn push(
+        &mut self,
+        settings: &DispatchSettings,
+        plan: dexdiff_core::PlanTuple,
+        sentence: String,
+        source: &str,
+        start_image: Option<egui::ColorImage>,
+    ) -> anyhow::Result<()> {
         let log = Self::log(settings)?;
         let flow = DispatchFlow::propose(&log, Self::request(settings, plan, sentence.clone()), &settings.operator, source)?;
         self.queue.push(QueueItem {
@@ -103,17 +124,52 @@ impl DispatchPanel {
             reject_reason: String::new(),
             edit_sentence: sentence,
             image: None,
-            start_image: start_image(&settings.scenario, settings.seed).ok(),
+            start_image,
         });
         self.selected = self.queue.len() - 1;
         self.refresh_audit(settings);
         Ok(())
     }
 
-    /// The planner proposes a plan for the scene's start state.
-    pub fn propose(&mut self, settings: &DispatchSettings) {
-        let r = crate::jobs::dispatch::propose_plan(&settings.scenario, settings.seed, &settings.planner, None)
-            .and_then(|(plan, sentence)| self.push(settings, plan, sentence, &format!("planner:{}", settings.planner)));
+    /// The planner proposes a plan for the scene's start state, on a worker thread (it loads
+    /// the planner, builds the scene and renders it: too slow for a frame).
+    pub fn propose(&mut self, settings: &DispatchSettings, ctx: &egui::Context) {
+        if self.proposing() {
+            return;
+        }
+        let (slot, settings, ctx) = (self.proposal.clone(), settings.clone(), ctx.clone());
+        *slot.lock().unwrap() = Proposal::Running;
+        std::thread::spawn(move || {
+            let r = crate::jobs::dispatch::propose_plan(&settings.scenario, settings.seed, &settings.planner, None)
+                .map(|(plan, sentence)| (plan, sentence, start_image(&settings.scenario, settings.seed).ok()))
+                .map_err(|e| format!("{e:#}"));
+            *slot.lock().unwrap() = Proposal::Done(settings, r);
+            ctx.request_repaint();
+        });
+    }
+
+    /// True while the planner is working on a proposal.
+    pub fn proposing(&self) -> bool {
+        matches!(*self.proposal.lock().unwrap(), Proposal::Running)
+    }
+
+    /// Queues a finished proposal (with the settings it was made for).
+    fn take_proposal(&mut self) {
+        let done = {
+            let mut slot = self.proposal.lock().unwrap();
+            match std::mem::take(&mut *slot) {
+                Proposal::Done(settings, r) => Some((settings, r)),
+                other => {
+                    *slot = other;
+                    None
+                }
+            }
+        };
+        let Some((settings, r)) = done else { return };
+        let r = r.map_err(anyhow::Error::msg).and_then(|(plan, sentence, img)| {
+            let source = format!("planner:{}", settings.planner);
+            self.push(&settings, plan, sentence, &source, img)
+        });
         self.message = Some(match r {
             Ok(()) => (true, "proposed".into()),
             Err(e) => (false, format!("{e:#}")),
@@ -124,7 +180,7 @@ impl DispatchPanel {
     pub fn propose_typed(&mut self, settings: &DispatchSettings) {
         let r = match dexdiff_planner::parse(&self.typed) {
             Ok(p) => match p.tuple() {
-                Some(t) => self.push(settings, t.clone(), self.typed.clone(), "typed"),
+                Some(t) => self.push(settings, t.clone(), self.typed.clone(), "typed", start_image(&settings.scenario, settings.seed).ok()),
                 None => Err(anyhow::anyhow!("the sentence says there is no plan")),
             },
             Err(e) => Err(anyhow::anyhow!("not understood: {e}")),
@@ -182,6 +238,7 @@ impl DispatchPanel {
     }
 
     pub fn ui(&mut self, ui: &mut egui::Ui, settings: &mut DispatchSettings, cmds: &mut Vec<super::Command>) {
+        self.take_proposal();
         // STOP first, always visible.
         ui.horizontal(|ui| {
             let stop = egui::Button::new(egui::RichText::new("STOP").color(Color32::WHITE).strong().size(18.0)).fill(Color32::from_rgb(200, 30, 30));
@@ -220,8 +277,12 @@ impl DispatchPanel {
             ui.add(egui::TextEdit::singleline(&mut settings.checkpoint).hint_text("empty: scripted expert").desired_width(150.0)).labelled_by(l);
             let l = ui.label("Audit log").id;
             ui.add(egui::TextEdit::singleline(&mut settings.audit).desired_width(150.0)).labelled_by(l);
-            if ui.button("Propose").clicked() {
-                self.propose(settings);
+            if ui.add_enabled(!self.proposing(), egui::Button::new("Propose")).clicked() {
+                self.propose(settings, ui.ctx());
+            }
+            if self.proposing() {
+                ui.spinner();
+                ui.label(format!("the {} planner is looking at the scene", settings.planner));
             }
         });
         ui.horizontal(|ui| {
