@@ -32,6 +32,8 @@ struct Arm {
     speed: [f64; 6],
     moving: bool,
     clock: f64,
+    /// The fraction of the commanded speed the arm achieves (1: an ideal arm).
+    gain: f64,
 }
 
 /// A fake controller, as a UR's RTDE server behaves: after START it streams the state at the
@@ -42,7 +44,7 @@ fn fake_ur(start: [f64; 6], remote: bool, drop_after: Option<usize>) -> FakeUr {
     let dash = TcpListener::bind("127.0.0.1:0").unwrap();
     let (rtde_port, dash_port) = (rtde.local_addr().unwrap().port(), dash.local_addr().unwrap().port());
     let seen = Arc::new(Mutex::new(Seen::default()));
-    let arm = Arc::new(Mutex::new(Arm { pose: start, speed: [0.0; 6], moving: false, clock: 0.0 }));
+    let arm = Arc::new(Mutex::new(Arm { pose: start, speed: [0.0; 6], moving: false, clock: 0.0, gain: 1.0 }));
     let s = seen.clone();
     let a = arm.clone();
     std::thread::spawn(move || {
@@ -100,7 +102,7 @@ fn fake_ur(start: [f64; 6], remote: bool, drop_after: Option<usize>) -> FakeUr {
                                 last = std::time::Instant::now();
                                 if arm.moving {
                                     for i in 0..3 {
-                                        arm.pose[i] += arm.speed[i] * elapsed;
+                                        arm.pose[i] += arm.gain * arm.speed[i] * elapsed;
                                     }
                                 }
                                 arm.clock += dt;
@@ -238,6 +240,19 @@ fn an_approved_plan_streams_within_the_limits_and_ends_stopped() {
     assert_eq!(seen.inputs.last().unwrap(), &([0.0; 6], false), "the last command stops the arm");
     assert_eq!(seen.dashboard.last().unwrap(), "stop");
     assert!(link.is_stopped());
+}
+
+#[test]
+fn a_sluggish_arm_is_steered_back_onto_the_twin_instead_of_drifting() {
+    // An arm that achieves 80% of each commanded speed: speeds aimed from where the arm is
+    // keep it on the twin's path; speeds copied from the twin's motion would fall behind.
+    let log = AuditLog::memory().unwrap();
+    let (mut flow, start) = approved(&log);
+    let fake = fake_ur(start, true, None);
+    fake.arm.lock().unwrap().gain = 0.8;
+    let mut link = connect(&fake).unwrap();
+    let r = flow.dispatch(&log, "olga", &mut link, &AtomicBool::new(false), &mut |_, _| {}).unwrap();
+    assert_eq!(flow.stage, Stage::Done, "{r:?}");
 }
 
 #[test]

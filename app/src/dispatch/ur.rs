@@ -367,6 +367,9 @@ impl RobotLink for Ur5eLink {
         let mut obs = twin.observation();
         let (mut prev, mut responses) = (None, vec![]);
         let horizon = twin.spec().horizon;
+        // Where the arm is (base frame): each speed aims from here at the twin's next position,
+        // so time spent computing between commands does not add up to drift.
+        let mut arm = self.rtde.state()?.tcp_pose;
         for step in 0..horizon {
             if stop.load(Ordering::SeqCst) {
                 responses.push(format!("stop: {}", self.stop()?));
@@ -379,7 +382,6 @@ impl RobotLink for Ur5eLink {
                     responses,
                 });
             }
-            let before = twin.tcp_pose().pos;
             let (a, _, _) = actor.act(&twin, &obs, prev)?;
             let r = twin.step(&a)?;
             prev = Some(r.reward);
@@ -392,14 +394,13 @@ impl RobotLink for Ur5eLink {
                 break;
             }
             let after = twin.tcp_pose().pos;
-            // The twin's tool motion over this period → a speed, within the limits.
+            // From the arm to where the twin went, over one period → a speed, within the limits.
             let target = self.to_base([after.x, after.y, after.z]);
             if (0..3).any(|i| target[i] < self.limits.workspace_min[i] || target[i] > self.limits.workspace_max[i]) {
                 responses.push(format!("stop: {}", self.stop()?));
                 anyhow::bail!("action {step}: the tool would leave the workspace at {target:?}; stopped");
             }
-            let v =
-                clamp_norm([(after.x - before.x) / self.period, (after.y - before.y) / self.period, (after.z - before.z) / self.period], self.limits.max_speed);
+            let v = clamp_norm(std::array::from_fn(|i| (target[i] - arm[i]) / self.period), self.limits.max_speed);
             let w = clamp_norm([a[3], a[4], a[5]].map(|x| x * twin.spec().controller.max_rotation / self.period), self.limits.max_angular_speed);
             // A lost connection ends the motion here: nothing more is sent.
             let sent_at = std::time::Instant::now();
@@ -419,7 +420,8 @@ impl RobotLink for Ur5eLink {
                     anyhow::bail!("connection to the UR5e lost after {} actions ({e}); nothing more was sent", step + 1);
                 }
             };
-            let lag = (0..3).map(|i| (s.tcp_pose[i] - target[i]).powi(2)).sum::<f64>().sqrt();
+            arm = s.tcp_pose;
+            let lag = (0..3).map(|i| (arm[i] - target[i]).powi(2)).sum::<f64>().sqrt();
             if lag > self.limits.max_tracking_error {
                 responses.push(format!("stop: {}", self.stop()?));
                 anyhow::bail!("action {step}: the arm is {lag:.3} m from the planned path; stopped");
