@@ -60,21 +60,12 @@ pub struct DispatchPanel {
     pub stop: Arc<AtomicBool>,
     pub audit_view: Vec<AuditEntry>,
     last_audit: Option<std::time::Instant>,
-    proposal: Arc<Mutex<Proposal>>,
+    /// The planner's proposal, with the settings it was made for.
+    proposal: super::background::Background<(DispatchSettings, Proposed)>,
 }
 
 /// A plan plus its sentence and the start image, or why there is none.
 type Proposed = Result<(dexdiff_core::PlanTuple, String, Option<egui::ColorImage>), String>;
-
-/// The state of the proposal worker.
-#[derive(Default)]
-enum Proposal {
-    #[default]
-    Idle,
-    Running,
-    /// With the settings it was made for.
-    Done(DispatchSettings, Proposed),
-}
 
 fn start_image(scenario: &str, seed: u64) -> anyhow::Result<egui::ColorImage> {
     use dexdiff_sim::render::{Renderer, View};
@@ -137,35 +128,23 @@ impl DispatchPanel {
         if self.proposing() {
             return;
         }
-        let (slot, settings, ctx) = (self.proposal.clone(), settings.clone(), ctx.clone());
-        *slot.lock().unwrap() = Proposal::Running;
-        std::thread::spawn(move || {
+        let settings = settings.clone();
+        self.proposal.start(ctx, move || {
             let r = crate::jobs::dispatch::propose_plan(&settings.scenario, settings.seed, &settings.planner, None)
                 .map(|(plan, sentence)| (plan, sentence, start_image(&settings.scenario, settings.seed).ok()))
                 .map_err(|e| format!("{e:#}"));
-            *slot.lock().unwrap() = Proposal::Done(settings, r);
-            ctx.request_repaint();
+            (settings, r)
         });
     }
 
     /// True while the planner is working on a proposal.
     pub fn proposing(&self) -> bool {
-        matches!(*self.proposal.lock().unwrap(), Proposal::Running)
+        self.proposal.running()
     }
 
     /// Queues a finished proposal (with the settings it was made for).
     fn take_proposal(&mut self) {
-        let done = {
-            let mut slot = self.proposal.lock().unwrap();
-            match std::mem::take(&mut *slot) {
-                Proposal::Done(settings, r) => Some((settings, r)),
-                other => {
-                    *slot = other;
-                    None
-                }
-            }
-        };
-        let Some((settings, r)) = done else { return };
+        let Some((settings, r)) = self.proposal.take() else { return };
         let r = r.map_err(anyhow::Error::msg).and_then(|(plan, sentence, img)| {
             let source = format!("planner:{}", settings.planner);
             self.push(&settings, plan, sentence, &source, img)

@@ -3,6 +3,7 @@
 //! worker, textures); panels draw from state and return [`Command`]s that run after the frame.
 
 pub mod annotate_panel;
+pub mod background;
 pub mod dispatch_panel;
 pub mod job_runner;
 pub mod jobs_panel;

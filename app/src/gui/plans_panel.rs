@@ -91,7 +91,8 @@ pub struct PlansPanel {
     pub batch_job: Option<(usize, String)>,
     pub sort_by: usize,
     texture: Option<(PathBuf, egui::TextureHandle)>,
-    explained: Arc<Mutex<Explaining>>,
+    /// The chosen plan's explanation, for the image at the path.
+    explained: super::background::Background<(PathBuf, Explanation)>,
 }
 
 fn load_rgb(path: &std::path::Path) -> Result<Arc<(usize, usize, Vec<u8>)>, String> {
@@ -216,32 +217,24 @@ impl PlansPanel {
         self.dataset_curves.clear();
         self.target_return = None;
         self.policy_target = None;
-        let (slot, settings, plan, ctx) = (self.explained.clone(), settings.clone(), plan.clone(), ctx.clone());
-        *slot.lock().unwrap() = Explaining::Running;
-        std::thread::spawn(move || {
+        let (settings, plan) = (settings.clone(), plan.clone());
+        self.explained.start(ctx, move || {
             let e = explanation(&img, &settings, &plan);
-            *slot.lock().unwrap() = Explaining::Done(img.path.clone(), Box::new(e));
-            ctx.request_repaint();
+            (img.path.clone(), e)
         });
     }
 
     /// True while a plan's preview is being worked out.
     pub fn explaining(&self) -> bool {
-        matches!(*self.explained.lock().unwrap(), Explaining::Running)
+        self.explained.running()
     }
 
     /// Takes a finished explanation, if it is of the image still shown.
     fn take_explanation(&mut self) {
-        let mut slot = self.explained.lock().unwrap();
-        if !matches!(*slot, Explaining::Done(..)) {
-            return;
-        }
-        let Explaining::Done(path, e) = std::mem::take(&mut *slot) else { unreachable!() };
-        drop(slot);
+        let Some((path, e)) = self.explained.take() else { return };
         if self.image.as_ref().map(|i| &i.path) != Some(&path) {
             return;
         }
-        let e = *e;
         self.overlay = e.overlay;
         self.preview_rtg = e.preview_rtg;
         self.policy_target = e.policy_target;
@@ -555,16 +548,6 @@ fn confusion(ui: &mut egui::Ui, c: &std::collections::BTreeMap<String, std::coll
             ui.end_row();
         }
     });
-}
-
-/// The state of the plan explanation worker.
-#[derive(Default)]
-enum Explaining {
-    #[default]
-    Idle,
-    Running,
-    /// For the image at this path.
-    Done(PathBuf, Box<Explanation>),
 }
 
 /// What a chosen plan means, worked out off the UI thread.

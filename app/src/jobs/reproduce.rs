@@ -28,7 +28,7 @@ pub struct ReproduceJob {
     pub preset: String,
     /// Training steps of every method (the preset's when None)...
     pub steps: Option<usize>,
-    /// ...unless this names the method: the methods' costs per step differ up to 40× here, so
+    /// ...unless this names the method: the methods' costs per step differ up to ~75× here, so
     /// an equal-compute comparison gives each its own count.
     #[serde(default)]
     pub method_steps: BTreeMap<String, usize>,
