@@ -6,7 +6,8 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 ours=$(./target/release/studio --headless --json bench policy --method gcad --reps 20 --train-steps 30)
-theirs=$(.deps/bench-venv/bin/python bench/torch_gcad.py 20 30)
+batch=$(python3 -c 'import json,sys; print(json.loads(sys.argv[1])["batch_size"])' "$ours")
+theirs=$(.deps/bench-venv/bin/python bench/torch_gcad.py 20 30 "$batch")
 python3 - "$ours" "$theirs" <<'PY'
 import json, sys
 o, t = json.loads(sys.argv[1]), json.loads(sys.argv[2])
@@ -19,4 +20,6 @@ for s, n, th, ms in o["latency"]:
 tt = dict((th, v) for th, v in t["training"])
 for th, v in o["training"]:
     print(f"| training samples/s, batch {o['batch_size']} | {th} | {v:.0f} | {tt[th]:.0f} |")
+for th, v in o.get("data_parallel", []):
+    print(f"| training samples/s, batch {o['batch_size']}, data-parallel (ours only) | {th} | {v:.0f} | (intra-op above) |")
 PY

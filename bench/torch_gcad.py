@@ -1,7 +1,7 @@
 """PyTorch twin of DexDiff's GCAD denoiser (same layout and sizes as `policy/src/models.rs`,
 cpu preset by default), timed the way `studio --headless bench policy` times ours:
 inference latency per action chunk (DDPM 100 steps, DDIM 10 steps, batch 1) and training
-samples/s (batch 256, forward + backward + AdamW), on 1 and 2 threads. Prints one JSON line.
+samples/s (batch from argv[3], default 64, forward + backward + AdamW), on 1 and 2 threads. Prints one JSON line.
 
 Run through bench/compare.sh, which puts both side by side."""
 import json
@@ -87,6 +87,7 @@ def sample(model, obs, rtg, n_steps, ddim):
 def main():
     reps = int(sys.argv[1]) if len(sys.argv) > 1 else 20
     train_steps = int(sys.argv[2]) if len(sys.argv) > 2 else 30
+    batch = int(sys.argv[3]) if len(sys.argv) > 3 else 64
     torch.manual_seed(0)
     out = {"torch": torch.__version__, "latency": [], "training": []}
     model = Gcad()
@@ -100,10 +101,10 @@ def main():
         for i in range(train_steps + 3):
             if i == 3:
                 t0 = time.perf_counter()
-            a = torch.rand(256, TP, ACT) * 2 - 1
-            o = torch.rand(256, TO, OBS) * 2 - 1
-            r = torch.rand(256, 1) * 2 - 1
-            k = torch.randint(0, STEPS, (256,))
+            a = torch.rand(batch, TP, ACT) * 2 - 1
+            o = torch.rand(batch, TO, OBS) * 2 - 1
+            r = torch.rand(batch, 1) * 2 - 1
+            k = torch.randint(0, STEPS, (batch,))
             eps = torch.randn_like(a)
             c = ab[k][:, None, None]
             loss = F.mse_loss(model(c.sqrt() * a + (1 - c).sqrt() * eps, k, o, r), eps)
@@ -111,7 +112,7 @@ def main():
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
             opt.step()
-        out["training"].append([threads, 256 * train_steps / (time.perf_counter() - t0)])
+        out["training"].append([threads, batch * train_steps / (time.perf_counter() - t0)])
         model.eval()
         with torch.no_grad():
             o = torch.zeros(1, TO, OBS)

@@ -158,6 +158,10 @@ enum Job {
         /// Continue from OUT/checkpoint if it exists.
         #[arg(long)]
         resume: bool,
+        /// Data-parallel threads: each takes a part of every batch (the result does not
+        /// depend on it beyond rounding and dropout masks).
+        #[arg(long, default_value_t = jobs::default_threads())]
+        threads: usize,
     },
     /// Closed-loop evaluation of a policy checkpoint in a scene (`eval merge` joins shards).
     #[command(args_conflicts_with_subcommands = true)]
@@ -542,8 +546,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let images = images.as_deref().map(jobs::collect::parse_images).transpose()?;
             run_spec(JobSpec::Collect(jobs::collect::CollectConfig { scenario, episodes, out, seed, threads, images }), cli.json, progress.as_ref())?;
         }
-        Job::Train { method, data, out, preset, steps, batch_size, lr, checkpoint_every, seed, strategy, resume } => {
-            let job = jobs::train::TrainJob { method, data, out, preset, steps, batch_size, lr, checkpoint_every, seed, strategy, resume };
+        Job::Train { method, data, out, preset, steps, batch_size, lr, checkpoint_every, seed, strategy, resume, threads } => {
+            let job = jobs::train::TrainJob { method, data, out, preset, steps, batch_size, lr, checkpoint_every, seed, strategy, resume, threads };
             run_spec(JobSpec::Train(job), cli.json, progress.as_ref())?;
         }
         Job::Eval { what: Some(EvalWhat::Merge { reports, out }), .. } => {
@@ -557,10 +561,25 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{} (merged from {} reports)", jobs::eval::summary(&r), reports.len());
             }
         }
-        Job::Eval { what: None, scenario, checkpoint, method, planner, planner_checkpoint, episodes, seed, plan, shard, threads, sampler, inference_steps, out } => {
-            let checkpoint = checkpoint.or_else(|| jobs::eval::shipped_model(&scenario, method)).ok_or_else(|| {
-                anyhow::anyhow!("eval needs --checkpoint RUN (no {} model ships for '{scenario}' in assets/models)", method.as_str())
-            })?;
+        Job::Eval {
+            what: None,
+            scenario,
+            checkpoint,
+            method,
+            planner,
+            planner_checkpoint,
+            episodes,
+            seed,
+            plan,
+            shard,
+            threads,
+            sampler,
+            inference_steps,
+            out,
+        } => {
+            let checkpoint = checkpoint
+                .or_else(|| jobs::eval::shipped_model(&scenario, method))
+                .ok_or_else(|| anyhow::anyhow!("eval needs --checkpoint RUN (no {} model ships for '{scenario}' in assets/models)", method.as_str()))?;
             let shard = jobs::eval::parse_shard(&shard)?;
             let checkpoint = jobs::eval::checkpoint_dir(checkpoint);
             let sampler = sampler.map(|s| (s, inference_steps));

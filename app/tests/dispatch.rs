@@ -182,3 +182,21 @@ fn the_headless_dispatch_runs_the_whole_flow_and_prints_the_trail() {
     assert_eq!(&ev[..5], ["proposed", "previewed", "approved", "start-check", "dispatched"], "{ev:?}");
     assert_eq!(v["audit"][0]["actor"], "planner:vlm");
 }
+
+/// An operator approves a plan by the image it was made from: the proposal carries the
+/// planner's own view of the start state (planning that view again gives the same plan),
+/// and it is this episode's start, not another's.
+#[test]
+fn a_proposal_carries_the_start_image_the_planner_saw() {
+    use studio::jobs::dispatch::{propose_plan, start_image};
+    let p = propose_plan("empty", 3, "heuristic", None).unwrap();
+    let again = start_image("empty", 3).unwrap();
+    assert_eq!((p.start_image.width, p.start_image.height), (224, 224));
+    assert!(p.start_image.data == again.data, "the proposal's image is not the start state's");
+    let spec = dexdiff_sim::scenarios::load("empty").unwrap();
+    let planner = studio::jobs::planner::ImagePlanner::load("heuristic", None).unwrap();
+    let replanned = planner.plan(Some(&spec), "front", again.width, again.height, &again.data, &spec.object.name).unwrap();
+    assert_eq!(replanned.plan.as_ref(), Some(&p.plan));
+    let other = start_image("empty", 4).unwrap();
+    assert!(other.data != again.data, "episodes 3 and 4 start alike");
+}

@@ -188,6 +188,25 @@ fn approved(log: &AuditLog) -> (DispatchFlow, [f64; 6]) {
     (f, [p.start.tcp_pos[0], p.start.tcp_pos[1], p.start.tcp_pos[2], r.x, r.y, r.z])
 }
 
+/// What the fake has read, once `done` holds: its reader threads may still be taking in the
+/// link's last packages when `dispatch` returns (more so on a busy machine).
+fn seen_once(fake: &FakeUr, done: impl Fn(&Seen) -> bool) -> std::sync::MutexGuard<'_, Seen> {
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let seen = fake.seen.lock().unwrap();
+        if done(&seen) || std::time::Instant::now() > deadline {
+            return seen;
+        }
+        drop(seen);
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// The link has sent its stop: a zero speed, not moving, and the Dashboard's `stop`.
+fn stopped(seen: &Seen) -> bool {
+    seen.inputs.last().is_some_and(|x| x == &([0.0; 6], false)) && seen.dashboard.last().is_some_and(|d| d == "stop")
+}
+
 fn connect(fake: &FakeUr) -> anyhow::Result<Ur5eLink> {
     Ur5eLink::connect("127.0.0.1", fake.rtde_port, fake.dash_port, Duration::from_secs(5))
 }
@@ -229,7 +248,7 @@ fn an_approved_plan_streams_within_the_limits_and_ends_stopped() {
     let r = flow.dispatch(&log, "olga", &mut link, &AtomicBool::new(false), &mut |_, _| {}).unwrap();
     assert_eq!(flow.stage, Stage::Done, "{r:?}");
     assert!(r.responses.iter().any(|m| m.contains("close-and-lift was not sent")), "no gripper: the lift is not streamed: {r:?}");
-    let seen = fake.seen.lock().unwrap();
+    let seen = seen_once(&fake, stopped);
     let moving: Vec<_> = seen.inputs.iter().filter(|x| x.1).collect();
     assert!(moving.len() >= 30, "the motion was streamed: {} packages", moving.len());
     for (v, _) in &moving {
@@ -271,7 +290,7 @@ fn a_stop_mid_motion_stops_the_arm_and_the_log_is_complete() {
         .unwrap();
     assert!(r.stopped && r.steps == 6, "{r:?}");
     assert_eq!(flow.stage, Stage::Stopped);
-    let seen = fake.seen.lock().unwrap();
+    let seen = seen_once(&fake, stopped);
     assert_eq!(seen.inputs.len(), 7, "6 motion commands and the stop");
     assert_eq!(seen.inputs.last().unwrap(), &([0.0; 6], false));
     assert_eq!(seen.dashboard.last().unwrap(), "stop");

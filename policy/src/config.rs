@@ -148,8 +148,11 @@ impl PolicyConfig {
                 },
                 // Measured on basic (results/basic-closed-loop.md): per minute of one core,
                 // batch 64 at lr 1e-3 beat batch 256 at 3e-4 (8/35 vs 3/35 closed loop).
+                // GCAD's closed-loop success stops rising by ~45 000 steps of a 90 000-step
+                // schedule and a 60 000-step schedule ends as high (results/gcad-basic-steps):
+                // 60 000 steps, ~26 minutes with `--threads 2` here. DP-T is the same network.
                 TrainConfig {
-                    steps: 30_000,
+                    steps: if matches!(method, Method::Gcad | Method::Dpt) { 60_000 } else { 30_000 },
                     batch_size: 64,
                     lr: 1e-3,
                     weight_decay: 1e-3,

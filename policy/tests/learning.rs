@@ -6,7 +6,7 @@ use dexdiff_policy::checkpoint::CheckpointError;
 use dexdiff_policy::data::{Episode, Normalizer, Prepared, Trajectories};
 use dexdiff_policy::nn::Ctx;
 use dexdiff_policy::schedule::NoiseSchedule;
-use dexdiff_policy::train::{batch_loss, build, init_weights, sorted_vars, train};
+use dexdiff_policy::train::{batch_loss, build, init_weights, loss_and_gradients, sorted_vars, train, Batch};
 use dexdiff_policy::{Controller, Method, Policy, PolicyConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -70,6 +70,35 @@ fn every_parameter_of_every_network_receives_a_gradient() {
     }
 }
 
+/// Data-parallel training must take the same step as one thread: the parts' gradients sum to
+/// the whole batch's, for every network (an odd batch so the parts differ in size; DT's
+/// parts hold different numbers of padded steps).
+#[test]
+fn data_parallel_gradients_equal_the_whole_batch() {
+    let data = episodes(8, 12, 2, |i| (i % 2 == 0, if i % 2 == 0 { 1.0 } else { -1.0 }));
+    let norm = Normalizer::fit(&data);
+    let prep = Prepared::new(&data, &norm);
+    let dev = candle_core::Device::Cpu;
+    let sched = NoiseSchedule::squared_cosine(100);
+    for method in Method::ALL {
+        let mut c = cfg(method, 1);
+        c.train.batch_size = 15;
+        let (vm, net) = build(&c, &dev).unwrap();
+        init_weights(&vm, method, 5).unwrap();
+        let vars = sorted_vars(&vm);
+        let batch = Batch::draw(&c, &sched, &prep, &mut ChaCha8Rng::seed_from_u64(4), &dev).unwrap();
+        let (l1, g1) = loss_and_gradients(&net, &batch, &vars, &mut [Ctx::train(0)]).unwrap();
+        let (l3, g3) = loss_and_gradients(&net, &batch, &vars, &mut [Ctx::train(0), Ctx::train(1), Ctx::train(2)]).unwrap();
+        assert!((l1 - l3).abs() <= 1e-5 * l1.abs().max(1e-3), "{method:?}: loss {l1} on one thread, {l3} on three");
+        for (name, v) in &vars {
+            let (a, b) = (g1.get(v.as_tensor()).unwrap(), g3.get(v.as_tensor()).unwrap_or_else(|| panic!("{method:?}: {name} lost its gradient")));
+            let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+            let scale = a.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+            assert!(diff <= 1e-4 * scale.max(1e-6), "{method:?}: {name} gradient differs by {diff} (max {scale})");
+        }
+    }
+}
+
 fn sample_means(p: &Policy, rtg: f64, n: usize) -> Vec<f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let obs = vec![vec![0.5, 0.0, 0.5]; p.cfg.obs_horizon];
@@ -93,7 +122,7 @@ fn diffusion_keeps_both_modes_where_bc_averages_them() {
             Method::Dpc => 1000,
             _ => 800,
         };
-        train(&cfg(method, steps), &data, &out, None, |_, _| true).unwrap();
+        train(&cfg(method, steps), &data, &out, None, 1, |_, _| true).unwrap();
         let p = Policy::load(&out.join("checkpoint"), Some(method)).unwrap();
         let m = sample_means(&p, 0.0, 40);
         let hi = m.iter().filter(|&&v| v > 0.5).count();
@@ -113,7 +142,7 @@ fn gcad_acts_like_the_return_it_is_asked_for_and_dpt_cannot() {
     // High-return episodes act +0.8, low-return ones −0.8, from the same observations.
     let data = episodes(40, 10, 3, |i| if i % 2 == 0 { (true, 1.0) } else { (false, -1.0) });
     let out = tmp("rtg-gcad");
-    train(&cfg(Method::Gcad, 600), &data, &out, None, |_, _| true).unwrap();
+    train(&cfg(Method::Gcad, 600), &data, &out, None, 1, |_, _| true).unwrap();
     let p = Policy::load(&out.join("checkpoint"), Some(Method::Gcad)).unwrap();
     let high: f64 = sample_means(&p, 1.0 - 0.09, 20).iter().sum::<f64>() / 20.0;
     let low: f64 = sample_means(&p, -1.0 - 0.09, 20).iter().sum::<f64>() / 20.0;
@@ -123,7 +152,7 @@ fn gcad_acts_like_the_return_it_is_asked_for_and_dpt_cannot() {
     assert!((p.meta.target_return - 0.91).abs() < 0.02, "target {}", p.meta.target_return);
 
     let out = tmp("rtg-dpt");
-    train(&cfg(Method::Dpt, 600), &data, &out, None, |_, _| true).unwrap();
+    train(&cfg(Method::Dpt, 600), &data, &out, None, 1, |_, _| true).unwrap();
     let p = Policy::load(&out.join("checkpoint"), Some(Method::Dpt)).unwrap();
     let a = sample_means(&p, 1.0, 30);
     let b = sample_means(&p, -1.0, 30);
@@ -136,7 +165,7 @@ fn gcad_acts_like_the_return_it_is_asked_for_and_dpt_cannot() {
 fn a_checkpoint_round_trip_gives_identical_actions_and_a_wrong_shape_is_refused() {
     let data = episodes(10, 8, 4, |i| (i % 2 == 0, 1.0));
     let out = tmp("roundtrip");
-    train(&cfg(Method::Gcad, 40), &data, &out, None, |_, _| true).unwrap();
+    train(&cfg(Method::Gcad, 40), &data, &out, None, 1, |_, _| true).unwrap();
     let dir = out.join("checkpoint");
     let a = Policy::load(&dir, None).unwrap();
     let b = Policy::load(&dir, None).unwrap();
@@ -169,9 +198,9 @@ fn a_checkpoint_round_trip_gives_identical_actions_and_a_wrong_shape_is_refused(
 fn training_resumes_from_its_checkpoint() {
     let data = episodes(10, 8, 5, |i| (i % 2 == 0, 1.0));
     let out = tmp("resume");
-    let r1 = train(&cfg(Method::Bc, 60), &data, &out, None, |s, _| s < 30).unwrap();
+    let r1 = train(&cfg(Method::Bc, 60), &data, &out, None, 1, |s, _| s < 30).unwrap();
     assert_eq!(r1.steps, 30, "stopped early when asked");
-    let r2 = train(&cfg(Method::Bc, 60), &data, &out, Some(&out.join("checkpoint")), |_, _| true).unwrap();
+    let r2 = train(&cfg(Method::Bc, 60), &data, &out, Some(&out.join("checkpoint")), 1, |_, _| true).unwrap();
     assert_eq!((r2.start_step, r2.steps), (30, 60));
     let log = std::fs::read_to_string(out.join("loss.csv")).unwrap();
     assert!(log.starts_with("step,loss,lr") && log.lines().count() >= 2);

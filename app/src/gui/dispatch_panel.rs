@@ -67,15 +67,8 @@ pub struct DispatchPanel {
 /// A plan plus its sentence and the start image, or why there is none.
 type Proposed = Result<(dexdiff_core::PlanTuple, String, Option<egui::ColorImage>), String>;
 
-fn start_image(scenario: &str, seed: u64) -> anyhow::Result<egui::ColorImage> {
-    use dexdiff_sim::render::{Renderer, View};
-    let spec = dexdiff_sim::scenarios::load(scenario)?;
-    let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec, robot: dexdiff_sim::RobotSource::Builtin })?;
-    env.reset(seed)?;
-    let mut r = Renderer::new(env.world.model(), 320, 240)?;
-    r.set_view(env.world.model(), View::Fixed(env.world.idx.camera("front").ok_or_else(|| anyhow::anyhow!("no front camera"))?));
-    let img = r.render(&mut env.world.data)?;
-    Ok(egui::ColorImage::from_rgb([img.width, img.height], &img.data))
+fn color_image(img: &dexdiff_sim::render::RgbImage) -> egui::ColorImage {
+    egui::ColorImage::from_rgb([img.width, img.height], &img.data)
 }
 
 impl DispatchPanel {
@@ -130,8 +123,9 @@ impl DispatchPanel {
         }
         let settings = settings.clone();
         self.proposal.start(ctx, move || {
+            // The operator sees the image the planner planned from.
             let r = crate::jobs::dispatch::propose_plan(&settings.scenario, settings.seed, &settings.planner, None)
-                .map(|(plan, sentence)| (plan, sentence, start_image(&settings.scenario, settings.seed).ok()))
+                .map(|p| (p.plan, p.sentence, Some(color_image(&p.start_image))))
                 .map_err(|e| format!("{e:#}"));
             (settings, r)
         });
@@ -159,7 +153,10 @@ impl DispatchPanel {
     pub fn propose_typed(&mut self, settings: &DispatchSettings) {
         let r = match dexdiff_planner::parse(&self.typed) {
             Ok(p) => match p.tuple() {
-                Some(t) => self.push(settings, t.clone(), self.typed.clone(), "typed", start_image(&settings.scenario, settings.seed).ok()),
+                Some(t) => {
+                    let img = crate::jobs::dispatch::start_image(&settings.scenario, settings.seed).ok().map(|i| color_image(&i));
+                    self.push(settings, t.clone(), self.typed.clone(), "typed", img)
+                }
                 None => Err(anyhow::anyhow!("the sentence says there is no plan")),
             },
             Err(e) => Err(anyhow::anyhow!("not understood: {e}")),

@@ -178,6 +178,7 @@ impl JobForm {
                 seed: self.seed,
                 strategy: opt(&self.strategy),
                 resume: self.resume,
+                threads: self.threads,
             }),
             JobKind::Eval => JobSpec::Eval(eval::EvalJob {
                 scenario: self.scenario.clone(),
@@ -359,8 +360,8 @@ impl JobForm {
                     ui.add(egui::DragValue::new(&mut self.threads).range(1..=64)).labelled_by(label);
                     ui.end_row();
                 }
-                JobKind::Train | JobKind::CorpusExport | JobKind::EvalPlanner | JobKind::TrainPlanner | JobKind::FinetunePlanner => {}
-                JobKind::CorpusRender => {
+                JobKind::CorpusExport | JobKind::EvalPlanner | JobKind::TrainPlanner | JobKind::FinetunePlanner => {}
+                JobKind::Train | JobKind::CorpusRender => {
                     let label = ui.label("Threads").id;
                     ui.add(egui::DragValue::new(&mut self.threads).range(1..=64)).labelled_by(label);
                     ui.end_row();

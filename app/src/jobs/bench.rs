@@ -92,8 +92,10 @@ pub struct PolicyBench {
     pub batch_size: usize,
     /// (sampler, steps, threads, ms per chunk)
     pub latency: Vec<(String, usize, usize, f64)>,
-    /// (threads, samples/s)
+    /// (threads, samples/s) with candle's own threads (one graph, each op split)
     pub training: Vec<(usize, f64)>,
+    /// (threads, samples/s) data-parallel: each thread a part of the batch, candle on one thread
+    pub data_parallel: Vec<(usize, f64)>,
 }
 
 /// Inference latency per action chunk and training throughput of a method's preset, on
@@ -120,10 +122,12 @@ pub fn policy(method: dexdiff_policy::Method, preset: &str, reps: usize, train_s
     let mut parameters = 0;
     for threads in [1usize, 2] {
         std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
-        let r = dexdiff_policy::train::train(&cfg, &data, &dir, None, |_, _| true)?;
+        let r = dexdiff_policy::train::train(&cfg, &data, &dir, None, 1, |_, _| true)?;
         parameters = r.parameters;
         training.push((threads, r.samples_per_s));
     }
+    std::env::set_var("RAYON_NUM_THREADS", "1");
+    let data_parallel = vec![(2, dexdiff_policy::train::train(&cfg, &data, &dir, None, 2, |_, _| true)?.samples_per_s)];
     let mut latency = Vec::new();
     if method.is_diffusion() || method == dexdiff_policy::Method::Bc {
         let mut policy = Policy::load(&dir.join("checkpoint"), None)?;
@@ -147,7 +151,7 @@ pub fn policy(method: dexdiff_policy::Method, preset: &str, reps: usize, train_s
     }
     std::env::remove_var("RAYON_NUM_THREADS");
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(PolicyBench { method: method.as_str().into(), preset: preset.into(), parameters, batch_size: cfg.train.batch_size, latency, training })
+    Ok(PolicyBench { method: method.as_str().into(), preset: preset.into(), parameters, batch_size: cfg.train.batch_size, latency, training, data_parallel })
 }
 
 pub fn print_policy(b: &PolicyBench) {
@@ -159,6 +163,9 @@ pub fn print_policy(b: &PolicyBench) {
     }
     for (t, sps) in &b.training {
         println!("| training, batch {} | {t} | {sps:.0} samples/s |", b.batch_size);
+    }
+    for (t, sps) in &b.data_parallel {
+        println!("| training, batch {}, data-parallel | {t} | {sps:.0} samples/s |", b.batch_size);
     }
 }
 

@@ -41,22 +41,46 @@ pub struct DispatchReport {
 }
 
 /// The planner's proposal for the scene's start state.
-pub fn propose_plan(scenario: &str, seed: u64, planner: &str, planner_checkpoint: Option<&std::path::Path>) -> anyhow::Result<(PlanTuple, String)> {
+/// A planner's plan for a scene's start state, the sentence it said, and the start image an
+/// operator approves it by: the very image an image planner saw.
+pub struct Proposal {
+    pub plan: PlanTuple,
+    pub sentence: String,
+    pub start_image: dexdiff_sim::render::RgbImage,
+}
+
+/// The size image planners see the scene at (and the operator with them).
+const PLANNER_VIEW: usize = 224;
+
+fn start_env(spec: dexdiff_core::ScenarioSpec) -> anyhow::Result<(dexdiff_sim::Env, dexdiff_sim::render::Renderer)> {
+    let env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec, robot: dexdiff_sim::RobotSource::Builtin })?;
+    let r = dexdiff_sim::render::Renderer::new(env.world.model(), PLANNER_VIEW, PLANNER_VIEW)?;
+    Ok((env, r))
+}
+
+/// The start state of episode `seed` of `scenario` as the planners see it.
+pub fn start_image(scenario: &str, seed: u64) -> anyhow::Result<dexdiff_sim::render::RgbImage> {
+    let (mut env, mut r) = start_env(dexdiff_sim::scenarios::load(scenario)?)?;
+    super::planner::start_image(&mut env, &mut r, seed)
+}
+
+pub fn propose_plan(scenario: &str, seed: u64, planner: &str, planner_checkpoint: Option<&std::path::Path>) -> anyhow::Result<Proposal> {
     let spec = dexdiff_sim::scenarios::load(scenario)?;
     match planner {
         "oracle" => {
-            let t = dexdiff_sim::env::default_plan(&spec);
-            Ok((t.clone(), dexdiff_planner::canonical_sentence(&t)))
+            let plan = dexdiff_sim::env::default_plan(&spec).clone();
+            let (mut env, mut r) = start_env(spec)?;
+            let start_image = super::planner::start_image(&mut env, &mut r, seed)?;
+            Ok(Proposal { sentence: dexdiff_planner::canonical_sentence(&plan), plan, start_image })
         }
         "heuristic" | "vlm" => {
             let image_planner = super::planner::ImagePlanner::load(planner, planner_checkpoint)?;
-            let mut env = dexdiff_sim::Env::new(dexdiff_sim::EnvConfig { spec, robot: dexdiff_sim::RobotSource::Builtin })?;
-            let mut r = dexdiff_sim::render::Renderer::new(env.world.model(), 224, 224)?;
-            let p = super::planner::plan_start_state(&mut env, &mut r, seed, &image_planner)?;
-            let t = p.plan.ok_or_else(|| {
+            let (mut env, mut r) = start_env(spec)?;
+            let (p, start_image) = super::planner::plan_start_state(&mut env, &mut r, seed, &image_planner)?;
+            let plan = p.plan.ok_or_else(|| {
                 anyhow::anyhow!("the {planner} planner has no plan: {}{}", p.sentence, p.rejected.map(|r| format!(" ({r})")).unwrap_or_default())
             })?;
-            Ok((t, p.sentence))
+            Ok(Proposal { plan, sentence: p.sentence, start_image })
         }
         other => anyhow::bail!("unknown planner '{other}' (oracle, heuristic, vlm)"),
     }
@@ -64,7 +88,7 @@ pub fn propose_plan(scenario: &str, seed: u64, planner: &str, planner_checkpoint
 
 pub fn run(job: &DispatchJob) -> anyhow::Result<DispatchReport> {
     let log = AuditLog::open(&job.audit)?;
-    let (plan, sentence) = propose_plan(&job.scenario, job.seed, &job.planner, job.planner_checkpoint.as_deref())?;
+    let Proposal { plan, sentence, .. } = propose_plan(&job.scenario, job.seed, &job.planner, job.planner_checkpoint.as_deref())?;
     let request = PlanRequest {
         scenario: job.scenario.clone(),
         seed: job.seed,

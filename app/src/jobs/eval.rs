@@ -138,7 +138,8 @@ pub fn run(job: &EvalJob, progress: &dyn Progress) -> anyhow::Result<EvalReport>
             let e = indices[k];
             let seed = EVAL_SEED_BASE + job.seed * dexdiff_sim::collect::SEEDS_PER_DATASET + e as u64;
             let plan = match renderer {
-                Some(r) => match super::planner::plan_start_state(env, r, seed, image_planner.as_ref().expect("a renderer only with an image planner"))?.plan {
+                Some(r) => match super::planner::plan_start_state(env, r, seed, image_planner.as_ref().expect("a renderer only with an image planner"))?.0.plan
+                {
                     Some(p) => p,
                     // No plan: the episode fails as it stands (the policy is not run).
                     None => return Ok(no_plan_episode(env, seed)),

@@ -99,14 +99,24 @@ impl ImagePlanner {
     }
 }
 
-/// An image planner on the start state of episode `seed` of `env`'s scene, seen by its
-/// front camera through `r`.
-pub fn plan_start_state(env: &mut dexdiff_sim::Env, r: &mut dexdiff_sim::render::Renderer, seed: u64, planner: &ImagePlanner) -> anyhow::Result<PlannerOutput> {
+/// The start state of episode `seed` of `env`'s scene, seen by its front camera through `r`.
+pub fn start_image(env: &mut dexdiff_sim::Env, r: &mut dexdiff_sim::render::Renderer, seed: u64) -> anyhow::Result<dexdiff_sim::render::RgbImage> {
     env.reset(seed)?;
     let cam = env.world.idx.camera("front").ok_or_else(|| anyhow::anyhow!("scene {} has no front camera", env.spec().name))?;
     r.set_view(env.world.model(), dexdiff_sim::render::View::Fixed(cam));
-    let img = r.render(&mut env.world.data)?;
-    planner.plan(Some(env.spec()), "front", img.width, img.height, &img.data, &env.spec().object.name)
+    Ok(r.render(&mut env.world.data)?)
+}
+
+/// An image planner on the start state of episode `seed` (`start_image`), with the image it saw.
+pub fn plan_start_state(
+    env: &mut dexdiff_sim::Env,
+    r: &mut dexdiff_sim::render::Renderer,
+    seed: u64,
+    planner: &ImagePlanner,
+) -> anyhow::Result<(PlannerOutput, dexdiff_sim::render::RgbImage)> {
+    let img = start_image(env, r, seed)?;
+    let out = planner.plan(Some(env.spec()), "front", img.width, img.height, &img.data, &env.spec().object.name)?;
+    Ok((out, img))
 }
 
 /// The spec of the scene a corpus image shows: the layout's own spec when the record holds

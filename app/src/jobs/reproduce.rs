@@ -176,6 +176,8 @@ fn train_job(job: &ReproduceJob, scene: &str, m: Method) -> super::train::TrainJ
         seed: job.seed,
         strategy: None,
         resume: true,
+        // Trainings run job.threads at a time, one thread each.
+        threads: 1,
     }
 }
 

@@ -21,6 +21,13 @@ pub struct TrainJob {
     pub seed: u64,
     pub strategy: Option<String>,
     pub resume: bool,
+    /// Data-parallel training threads (each takes a part of every batch).
+    #[serde(default = "one")]
+    pub threads: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 pub fn config_for(job: &TrainJob) -> anyhow::Result<PolicyConfig> {
@@ -46,7 +53,7 @@ pub fn config_for(job: &TrainJob) -> anyhow::Result<PolicyConfig> {
 
 pub fn run(job: &TrainJob, progress: &dyn Progress) -> anyhow::Result<TrainReport> {
     // At these model sizes candle's threads cost more than they give (measured: 1 thread
-    // trains GCAD 1.6x faster than 2); run two trainings side by side instead.
+    // trains GCAD 1.6x faster than 2); `threads` splits each batch across threads instead.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
@@ -67,7 +74,7 @@ pub fn run(job: &TrainJob, progress: &dyn Progress) -> anyhow::Result<TrainRepor
     progress.start(&format!("train {}", job.method.as_str()), cfg.train.steps as u64);
     let start = resume.as_ref().and_then(|r| dexdiff_policy::checkpoint::load_meta(r).ok()).map(|m| m.1.step).unwrap_or(0);
     progress.advance(start as u64);
-    let report = train(&cfg, &data, &job.out, resume.as_deref(), |_, loss| {
+    let report = train(&cfg, &data, &job.out, resume.as_deref(), job.threads, |_, loss| {
         progress.advance(1);
         progress.set_message(&format!("loss {loss:.4}"));
         !progress.cancelled()
@@ -78,7 +85,7 @@ pub fn run(job: &TrainJob, progress: &dyn Progress) -> anyhow::Result<TrainRepor
 
 pub fn summary(r: &TrainReport) -> String {
     format!(
-        "trained {} for {} steps (from {}) on {} episodes / {} frames: final loss {:.4}, {:.0} samples/s, {} parameters, {:.0} s; target return {:.3}; checkpoint {}",
+        "trained {} for {} steps (from {}) on {} episodes / {} frames: final loss {:.4}, {:.0} samples/s on {} threads, {} parameters, {:.0} s; target return {:.3}; checkpoint {}",
         r.method.as_str(),
         r.steps,
         r.start_step,
@@ -86,6 +93,7 @@ pub fn summary(r: &TrainReport) -> String {
         r.frames,
         r.final_loss,
         r.samples_per_s,
+        r.threads,
         r.parameters,
         r.wall_time_s,
         r.target_return,
