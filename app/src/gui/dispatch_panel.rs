@@ -67,10 +67,6 @@ pub struct DispatchPanel {
 /// A plan plus its sentence and the start image, or why there is none.
 type Proposed = Result<(dexdiff_core::PlanTuple, String, Option<egui::ColorImage>), String>;
 
-fn color_image(img: &dexdiff_sim::render::RgbImage) -> egui::ColorImage {
-    egui::ColorImage::from_rgb([img.width, img.height], &img.data)
-}
-
 impl DispatchPanel {
     fn log(settings: &DispatchSettings) -> anyhow::Result<AuditLog> {
         AuditLog::open(std::path::Path::new(&settings.audit))
@@ -125,7 +121,7 @@ impl DispatchPanel {
         self.proposal.start(ctx, move || {
             // The operator sees the image the planner planned from.
             let r = crate::jobs::dispatch::propose_plan(&settings.scenario, settings.seed, &settings.planner, None)
-                .map(|p| (p.plan, p.sentence, Some(color_image(&p.start_image))))
+                .map(|p| (p.plan, p.sentence, Some(super::color_image(&p.start_image))))
                 .map_err(|e| format!("{e:#}"));
             (settings, r)
         });
@@ -154,7 +150,7 @@ impl DispatchPanel {
         let r = match dexdiff_planner::parse(&self.typed) {
             Ok(p) => match p.tuple() {
                 Some(t) => {
-                    let img = crate::jobs::dispatch::start_image(&settings.scenario, settings.seed).ok().map(|i| color_image(&i));
+                    let img = crate::jobs::dispatch::start_image(&settings.scenario, settings.seed).ok().map(|i| super::color_image(&i));
                     self.push(settings, t.clone(), self.typed.clone(), "typed", img)
                 }
                 None => Err(anyhow::anyhow!("the sentence says there is no plan")),

@@ -114,6 +114,11 @@ pub struct Shortcut {
     pub bare: bool,
 }
 
+/// A MuJoCo render as an egui image (for a texture).
+pub fn color_image(img: &dexdiff_sim::render::RgbImage) -> egui::ColorImage {
+    egui::ColorImage::from_rgb([img.width, img.height], &img.data)
+}
+
 pub fn shortcuts() -> Vec<Shortcut> {
     use egui::{Key, KeyboardShortcut as K, Modifiers as M};
     vec![

@@ -199,7 +199,7 @@ impl RolloutPanel {
     fn viewport(&mut self, ui: &mut egui::Ui, snap: &RolloutSnapshot, cmds: &mut Vec<Command>) {
         let Some(frame) = &snap.frame else { return };
         if self.texture.as_ref().map(|t| t.0) != Some(snap.frame_id) {
-            let img = egui::ColorImage::from_rgb([frame.width, frame.height], &frame.data);
+            let img = super::color_image(frame);
             match &mut self.texture {
                 Some((id, tex)) => {
                     tex.set(img, egui::TextureOptions::LINEAR);

@@ -40,7 +40,6 @@ pub struct DispatchReport {
     pub audit: PathBuf,
 }
 
-/// The planner's proposal for the scene's start state.
 /// A planner's plan for a scene's start state, the sentence it said, and the start image an
 /// operator approves it by: the very image an image planner saw.
 pub struct Proposal {
@@ -58,19 +57,23 @@ fn start_env(spec: dexdiff_core::ScenarioSpec) -> anyhow::Result<(dexdiff_sim::E
     Ok((env, r))
 }
 
-/// The start state of episode `seed` of `scenario` as the planners see it.
-pub fn start_image(scenario: &str, seed: u64) -> anyhow::Result<dexdiff_sim::render::RgbImage> {
-    let (mut env, mut r) = start_env(dexdiff_sim::scenarios::load(scenario)?)?;
+fn start_image_of(spec: dexdiff_core::ScenarioSpec, seed: u64) -> anyhow::Result<dexdiff_sim::render::RgbImage> {
+    let (mut env, mut r) = start_env(spec)?;
     super::planner::start_image(&mut env, &mut r, seed)
 }
 
+/// The start state of episode `seed` of `scenario` as the planners see it.
+pub fn start_image(scenario: &str, seed: u64) -> anyhow::Result<dexdiff_sim::render::RgbImage> {
+    start_image_of(dexdiff_sim::scenarios::load(scenario)?, seed)
+}
+
+/// The planner's proposal for the scene's start state.
 pub fn propose_plan(scenario: &str, seed: u64, planner: &str, planner_checkpoint: Option<&std::path::Path>) -> anyhow::Result<Proposal> {
     let spec = dexdiff_sim::scenarios::load(scenario)?;
     match planner {
         "oracle" => {
             let plan = dexdiff_sim::env::default_plan(&spec).clone();
-            let (mut env, mut r) = start_env(spec)?;
-            let start_image = super::planner::start_image(&mut env, &mut r, seed)?;
+            let start_image = start_image_of(spec, seed)?;
             Ok(Proposal { sentence: dexdiff_planner::canonical_sentence(&plan), plan, start_image })
         }
         "heuristic" | "vlm" => {
